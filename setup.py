@@ -1,22 +1,27 @@
 """ament_python package definition of dmpc_pitch."""
 
+import importlib.util
+import sys
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 package_name = "dmpc_pitch"
 
-# ros2 run dmpc_pitch <exe>: one executable per node, plus the tools
-NODES = {
-    "plant": "dmpc_pitch.nodes.plant_node:main",
-    "actuator": "dmpc_pitch.nodes.actuator_node:main",
-    "sensor": "dmpc_pitch.nodes.sensor_node:main",
-    "controller": "dmpc_pitch.nodes.controller_node:main",
-    "compensator": "dmpc_pitch.nodes.compensator_node:main",
-    "reference": "dmpc_pitch.nodes.reference_node:main",
-    "recorder": "dmpc_pitch.bag.recorder_node:main",
-    "replay": "dmpc_pitch.bag.replay_node:main",
-}
+
+def _node_entry_points() -> dict:
+    """ros2 run dmpc_pitch <exe>: one executable per node kind (dmpc_pitch/config/kinds.py,
+    read without importing the package and its dependencies)."""
+    path = Path(__file__).resolve().parent / "dmpc_pitch" / "config" / "kinds.py"
+    spec = importlib.util.spec_from_file_location("_dmpc_pitch_kinds", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod          # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod.entry_points()
+
+
+NODES = _node_entry_points()
 TOOLS = {
     "dmpc-pitch": "dmpc_pitch.cli:main",
     "launch_loop": "dmpc_pitch.launcher:main",

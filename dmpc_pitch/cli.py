@@ -13,12 +13,12 @@ import sys
 
 VERBS = {
     "demo": ("dmpc_pitch.demo", "main job: closed-loop run on the simulator, recorded, analysed"),
-    "simulate": ("dmpc_pitch.sim.cli", "offline closed-loop run (no ROS)"),
+    "simulate": ("dmpc_pitch.simulate", "offline closed-loop run (no ROS)"),
     "reproduce": ("dmpc_pitch.repro.run", "reproduce the paper: docs/paper_reproduction.md + figures"),
     "bench": ("dmpc_pitch.bench_cli", "benchmarks (core, graph, analysis): figures and ratios"),
     "run": ("dmpc_pitch.launcher", "start the node graph (each node its own process)"),
     "analyze": ("dmpc_pitch.analysis.report", "analyse MCAP recordings into a report"),
-    "rerun": ("dmpc_pitch.bag.rerun", "feed a recording's telemetry to a controller, open loop"),
+    "rerun": ("dmpc_pitch.analysis.rerun", "feed a recording's telemetry to a controller, open loop"),
     "finish-bag": ("dmpc_pitch.bag.repair", "make a truncated MCAP recording readable again"),
     "samples": ("dmpc_pitch.bag.samples", "regenerate the sample recordings in bags/"),
 }

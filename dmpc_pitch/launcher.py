@@ -5,9 +5,9 @@
                    [--remap FROM:=TO ...] [--record DIR] [--log-dir DIR]
 
 The executables are the ``ros2 run`` ones (``<prefix>/lib/dmpc_pitch/<node>``, found with
-ament_index_python), or ``python -m dmpc_pitch.nodes.<node>_node`` without an install.
-The configuration is checked here first (the same core validation the nodes run), so a
-bad value fails before anything starts. The run ends when the plant reaches the duration
+ament_index_python), or ``python -m <module>`` without an install (``config.kinds``).
+The configuration is checked here first (``config.loading``, the rule the nodes apply),
+so a bad value fails before anything starts. The run ends when the plant reaches the duration
 (default: the reference profile's length) and exits; then every other process is stopped
 (SIGINT, then SIGTERM, then SIGKILL after timeouts). Ctrl-C stops everything the same
 way. Exit status: 0 run complete, 1 a node failed or the run timed out, 2 bad arguments,
@@ -29,12 +29,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-PACKAGE = "dmpc_pitch"
-#: start order: the plant (clock source) last
-NODE_ORDER = ("actuator", "sensor", "CONTROLLER", "reference", "plant")
-CONTROLLER_EXE = {"dmpc": "controller", "compensator": "compensator"}
-DEFAULT_CONFIG = {"dmpc": "dmpc_nominal.yaml", "compensator": "compensator_nominal.yaml"}
-MODULES = {"recorder": "dmpc_pitch.bag.recorder_node"}
+from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
+from .config.paths import executable
+from .config.schema import EXECUTORS
+
 RECORD_QUEUE_DEPTH = 2000       # --record: samples each loop publisher keeps (5 s at 400 Hz)
 RECORDER_READY_S = 30.0         # --record: longest wait for the recorder before the loop starts
 PROGRESS = re.compile(r"progress t = ([0-9.]+) s\s+pitch = (-?[0-9.e+-]+) rad"
@@ -42,59 +40,6 @@ PROGRESS = re.compile(r"progress t = ([0-9.]+) s\s+pitch = (-?[0-9.e+-]+) rad"
 CLEAN_STOP = (0, -signal.SIGINT, -signal.SIGTERM)
 #: how long a node has after SIGINT before it gets SIGTERM, and after that before SIGKILL [s]
 SIGINT_WAIT_S, SIGTERM_WAIT_S = 5.0, 3.0
-
-
-# --------------------------------------------------------------------------------------
-# Where things are
-# --------------------------------------------------------------------------------------
-def package_prefix() -> Path | None:
-    """The install prefix of dmpc_pitch through the ament index, or None."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    except ImportError:
-        return None
-    try:
-        return Path(get_package_prefix(PACKAGE))
-    except (PackageNotFoundError, ValueError, LookupError, OSError):   # OSError: no AMENT_PREFIX_PATH
-        return None
-
-
-def executable(name: str) -> list[str]:
-    """Command that runs node ``name``: the installed executable, else ``python -m``."""
-    prefix = package_prefix()
-    if prefix is not None:
-        exe = prefix / "lib" / PACKAGE / name
-        if exe.is_file() and os.access(exe, os.X_OK):
-            return [str(exe)]
-    return [sys.executable, "-m", MODULES.get(name, f"dmpc_pitch.nodes.{name}_node")]
-
-
-def module_available(name: str) -> bool:
-    import importlib.util
-
-    module = MODULES.get(name, f"dmpc_pitch.nodes.{name}_node")
-    try:
-        return importlib.util.find_spec(module) is not None
-    except ModuleNotFoundError:
-        return False
-
-
-def config_dir() -> Path:
-    """``share/dmpc_pitch/config`` of the install, else the repository's ``config/``."""
-    prefix = package_prefix()
-    if prefix is not None and (prefix / "share" / PACKAGE / "config").is_dir():
-        return prefix / "share" / PACKAGE / "config"
-    return Path(__file__).resolve().parents[1] / "config"
-
-
-def resolve_config(name: str) -> Path:
-    p = Path(name)
-    if p.is_file():
-        return p.resolve()
-    for d in (config_dir(), Path(__file__).resolve().parents[1] / "config"):
-        if (d / name).is_file():
-            return d / name
-    raise FileNotFoundError(f"--config {name}: no such file (nor in {config_dir()})")
 
 
 # --------------------------------------------------------------------------------------
@@ -186,8 +131,9 @@ class ProcessGroup:
 # The run
 # --------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--controller", choices=sorted(CONTROLLER_EXE), default="dmpc",
-                        help="which controller closes the loop (default dmpc)")
+    parser.add_argument("--controller", choices=sorted(CONTROLLER_NODE), default=None,
+                        help="which controller closes the loop (default: the one the --config files "
+                             "configure, else dmpc)")
     parser.add_argument("--config", action="append", default=[], metavar="FILE",
                         help="params file(s) layered on <controller>_nominal.yaml, later ones win; "
                              "a bare name is looked up in the package's config/ (e.g. "
@@ -201,8 +147,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds of (simulated) time; default: the reference profile's length")
     parser.add_argument("--physics-rate", type=float, default=None, metavar="HZ",
                         help="physics exchange rate for every node (default from the config, 400)")
-    parser.add_argument("--executor", choices=("events", "single"), default=None,
-                        help="rclpy executor of every node (default from the config)")
+    parser.add_argument("--executor", choices=EXECUTORS, default=None,
+                        help="how every node waits for work (default from the config)")
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
                         help="override one node's parameter (repeatable)")
     parser.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
@@ -224,63 +170,55 @@ class Plan:
     commands: dict[str, list[str]]
     duration_s: float | None
     env: dict
+    law: str = "dmpc"
+    files: list = field(default_factory=list)
 
 
 class UsageError(Exception):
     """Bad arguments or configuration: one line, exit 2."""
 
 
-def _parse_param(text: str) -> tuple[str, str, object]:
-    import yaml
-
-    m = re.fullmatch(r"([A-Za-z_][\w]*):([\w.]+):=(.*)", text)
-    if not m:
-        raise UsageError(f"--param {text!r}: expected NODE:NAME:=VALUE, e.g. plant:CLalpha_factor:=0.6")
-    try:
-        value = yaml.safe_load(m.group(3)) if m.group(3) else ""
-    except yaml.YAMLError:
-        value = m.group(3)
-    return m.group(1), m.group(2), value
-
-
 def plan(args) -> Plan:
     """Commands, duration and environment of a run; checks the configuration."""
+    from .config.loading import choose_law, loop_configs, parse_param_option
+    from .config.paths import resolve_config
     from .core.params import ParameterError
-    from .nodes import node_params as npar
-    from .nodes.node_params import ReferenceParams
+    from .core.reference import ReferenceParams
 
-    controller = CONTROLLER_EXE[args.controller]
-    names = [DEFAULT_CONFIG[args.controller], *args.config]
     try:
-        files = [resolve_config(n) for n in names]
+        user_files = [resolve_config(n) for n in args.config]
     except FileNotFoundError as exc:
         raise UsageError(str(exc)) from None
+    try:
+        law = choose_law(user_files, args.controller)
+    except ParameterError as exc:
+        raise UsageError(str(exc)) from None
+    nominal = resolve_config(DEFAULT_CONFIG[law])
+    files = [nominal] + [f for f in user_files if f != nominal]
+    nodes = loop_nodes(law)
     overrides: dict[str, dict] = {}
     for text in args.param:
-        node, name, value = _parse_param(text)
-        if node not in npar.NODES:
-            raise UsageError(f"--param {text!r}: unknown node {node!r} (nodes: {', '.join(npar.NODES)})")
+        try:
+            node, name, value = parse_param_option(text)
+        except ParameterError as exc:
+            raise UsageError(str(exc)) from None
+        if node not in nodes:
+            where = ("is not in this run" if node in NODE_KINDS else "is not a node of the package")
+            raise UsageError(f"--param {text!r}: node {node!r} {where} (the {law} loop runs: "
+                             f"{', '.join(nodes)})")
         overrides.setdefault(node, {})[name] = value
-    graph_over = {}
+    shared = {}
     if args.physics_rate is not None:
-        graph_over["physics_rate_hz"] = float(args.physics_rate)
+        shared["physics_rate_hz"] = float(args.physics_rate)
     if args.executor is not None:
-        graph_over["executor"] = args.executor
+        shared["executor"] = args.executor
     if args.record:
         # transient-local history the recorder gets when it matches late (real time: what
         # was sent during discovery) or falls behind (sim time: it is outside the lockstep)
         # (docs/recording.md, "Complete from the first message")
-        graph_over["queue_depth"] = RECORD_QUEUE_DEPTH
-    nodes = [controller if n == "CONTROLLER" else n for n in NODE_ORDER]
+        shared["queue_depth"] = RECORD_QUEUE_DEPTH
     try:
-        loaded = npar.load_yaml_files(files)
-        configs = {}
-        for node in nodes:
-            extra = {**graph_over, **overrides.get(node, {})}
-            try:
-                configs[node] = npar.validate(node, npar.node_values(loaded, node, extra))
-            except ParameterError as exc:
-                raise ParameterError(f"{node}: {exc}") from None
+        configs = loop_configs(files, law, overrides, shared)
     except ParameterError as exc:
         raise UsageError(f"bad parameter: {exc}") from None
     duration = args.duration
@@ -291,13 +229,18 @@ def plan(args) -> Plan:
         raise UsageError(f"--duration {duration}: expected > 0 s")
     if args.stats_dir:
         Path(args.stats_dir).mkdir(parents=True, exist_ok=True)
+    for r in args.remap:
+        if ":=" not in r:
+            raise UsageError(f"--remap {r!r}: expected FROM:=TO, e.g. imu:=/telemetry/imu")
     commands = {}
     for node in nodes:
         cmd = executable(node) + ["--ros-args"]
         for f in files:
             cmd += ["--params-file", str(f)]
         cmd += ["-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"]
-        for name, value in {**graph_over, **overrides.get(node, {})}.items():
+        for name, value in shared.items():
+            cmd += ["-p", f"{name}:={ros_param_value(value)}"]
+        for name, value in overrides.get(node, {}).items():
             cmd += ["-p", f"{node}:{name}:={ros_param_value(value)}"]
         if node == "plant":
             if duration is not None:
@@ -307,14 +250,9 @@ def plan(args) -> Plan:
         if args.stats_dir:
             cmd += ["-p", f"{node}:stats_path:={Path(args.stats_dir).resolve() / (node + '.json')}"]
         for r in args.remap:
-            if ":=" not in r:
-                raise UsageError(f"--remap {r!r}: expected FROM:=TO, e.g. imu:=/telemetry/imu")
             cmd += ["-r", r]
         commands[node] = cmd
     if args.record:
-        if not module_available("recorder"):
-            raise UsageError("--record needs the recorder node (dmpc_pitch.bag.recorder_node), "
-                             "which is not installed")
         Path(args.record).mkdir(parents=True, exist_ok=True)
         commands["recorder"] = executable("recorder") + [
             "--ros-args", "-p", f"output_dir:={Path(args.record).resolve()}",
@@ -326,7 +264,7 @@ def plan(args) -> Plan:
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env)
+    return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files)
 
 
 def ros_param_value(v) -> str:
@@ -395,8 +333,10 @@ def run(args) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     mode = "sim-time" if args.sim_time else "real time"
-    print(f"[run] {args.controller} loop, {mode}, "
-          f"{'until stopped' if p.duration_s is None else f'{p.duration_s:g} s'}; logs in {log_dir}",
+    extra = "".join(f"; --config {Path(f).name}" for f in p.files[1:]) + \
+        "".join(f"; --param {t}" for t in args.param)
+    print(f"[run] {p.law} loop, {mode}, "
+          f"{'until stopped' if p.duration_s is None else f'{p.duration_s:g} s'}{extra}; logs in {log_dir}",
           flush=True)
     status, why = 0, "run complete"
     try:

@@ -17,19 +17,17 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from dmpc_pitch.config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, loop_nodes
 from launch import LaunchDescription
-
-CONFIG = {"dmpc": "dmpc_nominal.yaml", "compensator": "compensator_nominal.yaml"}
-EXE = {"dmpc": "controller", "compensator": "compensator"}
 
 
 def _nodes(context):
     controller = LaunchConfiguration("controller").perform(context)
-    if controller not in CONFIG:
-        raise RuntimeError(f"controller:={controller}: expected dmpc or compensator")
+    if controller not in CONTROLLER_NODE:
+        raise RuntimeError(f"controller:={controller}: expected one of {', '.join(CONTROLLER_NODE)}")
     sim = LaunchConfiguration("sim_time").perform(context).lower() in ("true", "1", "yes")
     share = get_package_share_directory("dmpc_pitch")
-    files = [os.path.join(share, "config", CONFIG[controller])]
+    files = [os.path.join(share, "config", DEFAULT_CONFIG[controller])]
     extra = LaunchConfiguration("extra_config").perform(context)
     if extra:
         files.append(extra if os.path.isabs(extra) else os.path.join(share, "config", extra))
@@ -38,7 +36,7 @@ def _nodes(context):
     plant = Node(package="dmpc_pitch", executable="plant", name="plant", output="screen",
                  parameters=[*common, {"duration_s": duration}])
     nodes = [Node(package="dmpc_pitch", executable=exe, name=exe, output="screen", parameters=common)
-             for exe in ("actuator", "sensor", EXE[controller], "reference")]
+             for exe in loop_nodes(controller) if exe != "plant"]
     end = RegisterEventHandler(OnProcessExit(target_action=plant,
                                              on_exit=[EmitEvent(event=Shutdown(reason="end of run"))]))
     return [*nodes, plant, end]

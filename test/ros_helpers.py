@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dmpc_pitch.config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG
 from dmpc_pitch.launcher import ros_param_value
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,10 +116,14 @@ class Procs:
         rx = re.compile(pattern)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            for line in list(m.lines):
+            exited = m.popen.poll() is not None
+            # the whole output (the log file), not the last lines: a busy node may have
+            # printed many lines after the one looked for before this thread looks
+            text = m.log_path.read_text(errors="replace") if m.log_path.exists() else ""
+            for line in text.splitlines():
                 if rx.search(line):
                     return line
-            if m.popen.poll() is not None:
+            if exited:
                 break
             time.sleep(0.05)
         raise AssertionError(f"{name}: no line matching {pattern!r}; output:\n{self.output(name)}")
@@ -236,34 +241,32 @@ class LoopData:
         return self.pitch_rad.size
 
 
-CONTROLLER_EXE = {"dmpc": "controller", "compensator": "compensator"}
+CONTROLLER_EXE = CONTROLLER_NODE
 #: history depth of the loop topics in ``run_loop`` (every sample of a run of ~20 s)
 QUEUE_DEPTH = 10000
 
 
 def loop_files(controller: str, config: list[str] | None = None) -> list[str]:
-    from dmpc_pitch.launcher import DEFAULT_CONFIG, resolve_config
+    from dmpc_pitch.config.paths import resolve_config
 
     return [str(resolve_config(c)) for c in (config or [DEFAULT_CONFIG[controller]])]
 
 
 def loop_configs(controller: str, config: list[str] | None = None, params: dict | None = None):
     """node -> NodeConfig the nodes of ``run_loop`` get (same files, same overrides)."""
-    from dmpc_pitch.nodes import node_params as npar
+    from dmpc_pitch.config.loading import loop_configs as configs
 
-    loaded = npar.load_yaml_files(loop_files(controller, config))
-    nodes = ("plant", "actuator", "sensor", CONTROLLER_EXE[controller], "reference")
-    return {n: npar.validate(n, npar.node_values(loaded, n, (params or {}).get(n))) for n in nodes}
+    return configs(loop_files(controller, config), controller, params)
 
 
 def offline(controller: str, duration_s: float, config: list[str] | None = None,
             params: dict | None = None):
     """sim.closed_loop.simulate for the same configuration as ``run_loop``."""
-    from dmpc_pitch.nodes import node_params as npar
+    from dmpc_pitch.config.build import scenario_from_configs
     from dmpc_pitch.sim.closed_loop import simulate
 
-    sc, ctrl = npar.scenario(loop_configs(controller, config, params), CONTROLLER_EXE[controller])
-    return simulate(sc, duration_s=duration_s, controller=ctrl)
+    sc = scenario_from_configs(loop_configs(controller, config, params), CONTROLLER_EXE[controller])
+    return simulate(sc, duration_s=duration_s)
 
 
 def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str] | None = None,
@@ -283,7 +286,8 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     from sensor_msgs.msg import Imu
     from std_msgs.msg import Float64
 
-    from dmpc_pitch.nodes.telemetry import ImuReader, stamp_ns
+    from dmpc_pitch.core.telemetry import TelemetryFilter, TelemetryParams
+    from dmpc_pitch.nodes.msgs import imu_sample, stamp_ns
 
     exe = CONTROLLER_EXE[controller]
     files = loop_files(controller, config)
@@ -293,9 +297,9 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     # test process that falls behind on a loaded machine still gets every one
     for node in ("plant", "actuator", "sensor", exe, "reference"):
         params.setdefault(node, {}).setdefault("queue_depth", QUEUE_DEPTH)
-    graph = loop_configs(controller, config, params)["plant"].graph
-    n = int(round(duration_s * 1e9 / graph.Ts_ns)) + 1
-    n_true = (n - 1) * graph.steps_per_tick + 1
+    timing = loop_configs(controller, config, params)["plant"].timing
+    n = int(round(duration_s * 1e9 / timing.Ts_ns)) + 1
+    n_true = (n - 1) * timing.steps_per_tick + 1
     stats = procs.log_dir / "plant_stats.json"
     params["plant"]["stats_path"] = str(stats)
     obs = Observer(procs.domain, {"/pitch/true": Float64, imu_topic: Imu, "/fin/command": Float64})
@@ -324,10 +328,11 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
         cmds = np.array([m.data for m in obs.messages("/fin/command")])
     finally:
         obs.close()
-    reader = ImuReader()
-    tel = [reader.read(m) for m in imus]
+    reader = TelemetryFilter(TelemetryParams(pitch_source="imu"))   # REP-103 -> paper signs
+    tel = [reader.imu(imu_sample(m), stamp_ns(m.header.stamp)).sample for m in imus]
+    assert all(t is not None for t in tel), "every Imu sample of the loop is valid"
     stamps = np.array([stamp_ns(m.header.stamp) for m in imus])
-    return LoopData(t_s=stamps * 1e-9, pitch_rad=true[::graph.steps_per_tick][:len(imus)],
+    return LoopData(t_s=stamps * 1e-9, pitch_rad=true[::timing.steps_per_tick][:len(imus)],
                     pitch_meas_rad=np.array([t.pitch_rad for t in tel]),
                     rate_meas_rad_s=np.array([t.rate_rad_s for t in tel]),
                     command_rad=cmds, imu_stamps_ns=stamps, n_true=true.size,

@@ -16,7 +16,9 @@ from dmpc_pitch.analysis.log import LogError
 from dmpc_pitch.analysis.report import AnalysisOptions, analyze, analyze_arrays, write_report
 from dmpc_pitch.bag.synth import ImuEncoder, cdr_float64
 from dmpc_pitch.bag.writer import BagWriter
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.params import TimingParams
+from dmpc_pitch.sim.closed_loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = {c: ROOT / "bags" / f"sample_{c}.mcap" for c in ("dmpc", "compensator")}
@@ -27,12 +29,13 @@ def sample(request):
     c = request.param
     num, arr = analyze_arrays(SAMPLE[c])
     duration = float(arr["command"][0][-1])
-    off = simulate(Scenario(loop=LoopParams(controller=c, physics_dt_s=0.0025)), duration_s=duration)
+    off = simulate(Scenario(loop=LoopParams(controller=c), timing=TimingParams(physics_rate_hz=400.0)),
+                   duration_s=duration)
     return c, num, arr, off
 
 
 def test_sample_steps_equal_the_offline_loop(sample):
-    """The graph equals sim.closed_loop (issue 3), so the recorded step equals the offline one."""
+    """The graph equals sim.closed_loop (test_graph.py), so the recorded step equals the offline one."""
     c, num, arr, off = sample
     (step,) = num["steps"]
     assert (step["t_step_s"], step["from_rad"], step["to_rad"]) == (0.0, 0.0, 0.1)

@@ -19,7 +19,9 @@ from ros_helpers import Observer, free_domain, ros_env, wait_for
 from test_bag_recorder import by_topic_mcap, by_topic_rosbags
 
 from dmpc_pitch.analysis.report import analyze_arrays
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.params import TimingParams
+from dmpc_pitch.sim.closed_loop import simulate
 
 pytestmark = pytest.mark.ros
 DATA = ("/pitch/true", "/pitch_rate/true", "/fin/deflection", "/imu", "/pitch/reference", "/fin/command")
@@ -76,7 +78,7 @@ def test_sim_time_graph_run_is_recorded_completely(tmp_path):
     stats = recorder_stats(meta)
     assert all(stats[t]["dropped"] == stats[t]["before_start"] == 0 for t in stats), stats
     num, arr = analyze_arrays(path)
-    sc = Scenario(loop=LoopParams(controller="compensator", physics_dt_s=0.0025))
+    sc = Scenario(loop=LoopParams(controller="compensator"), timing=TimingParams(physics_rate_hz=400.0))
     off = simulate(sc, duration_s=duration)
     t, y = arr["pitch"]
     ticks = np.abs(t / 0.01 - np.rint(t / 0.01)) < 1e-9

@@ -180,6 +180,18 @@ def by_topic_rosbags(path):
     return out
 
 
+def decoded(topic, blobs):
+    """CDR blobs as rclpy messages (compared field by field: the alignment padding after a
+    string is not initialised by rclpy's serializer, so equal messages may differ in bytes)."""
+    from rclpy.serialization import deserialize_message
+
+    from dmpc_pitch.bag.recorder_node import message_class
+    from dmpc_pitch.config.topics import LOOP_TOPICS
+
+    cls = message_class(LOOP_TOPICS[topic])
+    return [deserialize_message(bytes(b), cls) for b in blobs]
+
+
 def check_recording(path, sent, exact=True):
     """Both readers give, per topic, the published messages in order (all, or a prefix)."""
     mc, meta = by_topic_mcap(path)
@@ -187,7 +199,7 @@ def check_recording(path, sent, exact=True):
     assert set(mc) == set(rb)
     for topic, msgs in sent.items():
         got = [bytes(m.data) for m, _ in mc.get(topic, [])]
-        assert got == (msgs if exact else msgs[:len(got)]), topic
+        assert decoded(topic, got) == decoded(topic, msgs if exact else msgs[:len(got)]), topic
         assert [raw for _, raw, _ in rb.get(topic, [])] == got, topic
         seqs = [m.sequence for m, _ in mc.get(topic, [])]
         assert seqs == list(range(1, len(seqs) + 1)), topic      # publisher's sequence numbers
@@ -241,7 +253,7 @@ def test_a_recorder_started_late_gets_the_history_and_marks_it(tmp_path):
     stats = recorder_stats(meta)
     for topic, msgs in sent.items():
         rec_msgs = sorted((m for m, _ in mc[topic]), key=lambda m: m.sequence)
-        assert [bytes(m.data) for m in rec_msgs] == msgs, topic          # from the first one
+        assert decoded(topic, [m.data for m in rec_msgs]) == decoded(topic, msgs), topic  # from the first
         assert (stats[topic]["before_start"], stats[topic]["dropped"]) == (0, 0), topic
         assert stats[topic]["from_history"] == EARLY, topic
         assert stats[topic]["history_sent_until_ns"] == rec_msgs[EARLY - 1].publish_time, topic
@@ -322,7 +334,7 @@ def test_unwritable_output_dir_is_one_clear_line(tmp_path):
             _, err = rec.communicate(timeout=30)
             assert rec.returncode == 2
             lines = [x for x in err.splitlines() if x.strip()]
-            assert len(lines) == 1 and lines[0].startswith("recorder: output_dir"), err
+            assert len(lines) == 1 and lines[0].startswith("recorder: cannot start: output_dir"), err
             assert "not writable" in lines[0] or "cannot create" in lines[0]
     finally:
         if mounted:
@@ -402,7 +414,8 @@ def test_native_failures_are_counted_and_an_internal_error_still_closes_the_file
     monkeypatch.setattr(recorder_node.Recorder, "step", step)
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        code = recorder_node.main(["--ros-args", "-p", f"output_dir:={tmp_path}"])
+        code = recorder_node.main(["recorder", "--ros-args", "-p", f"output_dir:={tmp_path}"],
+                                  exit_process=False)
     finally:
         for s, h in handlers.items():
             signal.signal(s, h)

@@ -1,4 +1,4 @@
-"""bag.rerun: open-loop re-run of the sample recordings through the core laws (no ROS)."""
+"""analysis.rerun: open-loop re-run of the sample recordings through the core laws (no ROS)."""
 
 import json
 import os
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dmpc_pitch.bag.errors import BagError
-from dmpc_pitch.bag.rerun import recorded_controller, rerun
+from dmpc_pitch.analysis.log import LogError
+from dmpc_pitch.analysis.rerun import recorded_controller, rerun
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = {c: ROOT / "bags" / f"sample_{c}.mcap" for c in ("dmpc", "compensator")}
@@ -32,7 +32,7 @@ def test_other_controller_and_parameters_give_other_commands():
     assert np.all(np.abs(arr["rerun"]) <= 0.05 + 1e-15)            # fin limit of the config
     slow, _ = rerun(SAMPLE["dmpc"], params={"Tr_s": 3.0})
     assert slow["diff_max_abs_rad"] > 1e-4
-    with pytest.raises(BagError, match="Tr_s"):
+    with pytest.raises(LogError, match="Tr_s"):
         rerun(SAMPLE["dmpc"], params={"Tr_s": -1.0})
 
 

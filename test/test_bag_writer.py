@@ -19,8 +19,8 @@ from rosbags.typesys import Stores, get_typestore
 from dmpc_pitch.bag.errors import BagError
 from dmpc_pitch.bag.repair import finish, has_footer, scan
 from dmpc_pitch.bag.synth import ImuEncoder, cdr_clock, cdr_float64
-from dmpc_pitch.bag.topics import LOOP_TOPICS
 from dmpc_pitch.bag.writer import BagWriter, create_unique, embedded_stamp_ns
+from dmpc_pitch.config.topics import LOOP_TOPICS
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 INF = QosTime(9223372036, 854775807)

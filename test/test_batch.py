@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
-from dmpc_pitch.core.params import ActuatorParams, ParameterError, RocketParams
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.params import ActuatorParams, ParameterError, RocketParams, TimingParams
 from dmpc_pitch.core.reference import ReferenceParams
 from dmpc_pitch.sim.batch import FIELDS, simulate_batch
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.sim.closed_loop import simulate
 
 # a profile that drives both controllers into the fin limit and back out of it
 STEPS = ReferenceParams(kind="steps", step_times_s=(0.0, 3.0), step_values_rad=(0.25, -0.05))
@@ -42,7 +43,7 @@ def test_batch_equals_scalar_at_corners_and_nominal(controller):
 def test_batch_equals_scalar_for_other_delays_and_steps(delay_s, physics_dt_s):
     """Other delay staircases (Td < Ts, Td = 2 Ts, no delay) and physics steps."""
     sc = Scenario(actuator=ActuatorParams(delay_s=delay_s), reference=STEPS,
-                  loop=LoopParams(controller="dmpc", physics_dt_s=physics_dt_s),
+                  loop=LoopParams(controller="dmpc"), timing=TimingParams(physics_rate_hz=1.0 / physics_dt_s),
                   design_rocket=RocketParams().varied(1.2, 0.8))
     _assert_equal_to_scalar(sc, [0.6, 1.4], [0.6, 1.4], duration_s=2.0)
 
@@ -52,7 +53,7 @@ def test_fields_shapes_and_storage_type():
     keep = ("pitch_rad", "command_rad", "rate_rad_s")
     r = simulate_batch(sc, [1.0, 0.7, 1.3, 0.9], [1.0, 1.1, 0.6, 1.4], duration_s=1.0,
                        fields=keep, dtype=np.float32)
-    n = int(round(1.0 / sc.loop.Ts_s)) + 1
+    n = int(round(1.0 / sc.Ts_s)) + 1
     assert r.runs == 4 and r.t_s.shape == (n,) and set(r.fields) == set(keep)
     for f in FIELDS:
         a = getattr(r, f)

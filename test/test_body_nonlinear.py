@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 
+from dmpc_pitch.config.scenario import LoopParams, Scenario
 from dmpc_pitch.core.body_linear import LinearBody, coefficients
 from dmpc_pitch.core.body_nonlinear import (
     NonlinearBody,
@@ -19,8 +20,8 @@ from dmpc_pitch.core.body_nonlinear import (
     state_derivative,
 )
 from dmpc_pitch.core.lti import LTIBlock, StateSpace
-from dmpc_pitch.core.params import ParameterError, RocketParams
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, make_body, simulate
+from dmpc_pitch.core.params import ParameterError, RocketParams, TimingParams
+from dmpc_pitch.sim.closed_loop import make_body, simulate
 
 P = RocketParams()
 DERIVED = dict(a1_sign="linearized", b1_reading="CLdelta")
@@ -225,7 +226,8 @@ def test_rk4_agrees_with_an_independent_ode_solver():
 
 def test_closed_loop_half_and_one_ms_agree_like_the_linear_body():
     def diff(body):
-        r = [simulate(Scenario(loop=LoopParams(controller="compensator", body=body, physics_dt_s=dt)),
+        r = [simulate(Scenario(loop=LoopParams(controller="compensator", body=body),
+                               timing=TimingParams(physics_rate_hz=1.0 / dt)),
                       duration_s=10.0) for dt in (0.001, 0.0005)]
         return np.max(np.abs(r[0].pitch_rad - r[1].pitch_rad))
 

@@ -4,11 +4,12 @@ import control as ct
 import numpy as np
 import pytest
 
+from dmpc_pitch.config.scenario import LoopParams, Scenario
 from dmpc_pitch.core.actuator import actuator_tf
 from dmpc_pitch.core.body_linear import body_rate_tf
-from dmpc_pitch.core.params import ActuatorParams, ParameterError, RocketParams, SensorParams
+from dmpc_pitch.core.params import ActuatorParams, ParameterError, RocketParams, SensorParams, TimingParams
 from dmpc_pitch.core.sensor import sensor_tf
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.sim.closed_loop import simulate
 
 
 @pytest.fixture(scope="module", params=["dmpc", "compensator"])
@@ -54,10 +55,10 @@ def test_fine_step_equals_exact_series_chain():
 
 
 def test_physics_step_must_divide_ts():
-    with pytest.raises(ParameterError, match="physics_dt_s"):
-        LoopParams(physics_dt_s=0.003)
+    with pytest.raises(ParameterError, match="physics_rate_hz"):
+        TimingParams(physics_rate_hz=1.0 / 0.003)
 
 
 def test_physics_step_must_divide_the_delay():
     with pytest.raises(ParameterError, match="delay_s"):
-        simulate(Scenario(loop=LoopParams(physics_dt_s=0.002)), duration_s=0.1)
+        simulate(Scenario(timing=TimingParams(physics_rate_hz=500.0)), duration_s=0.1)

@@ -9,11 +9,19 @@ import control as ct
 import numpy as np
 import pytest
 
-from dmpc_pitch.core.actuator import Actuator, actuator_tf, saturate
+from dmpc_pitch.core.actuator import Actuator, actuator_tf
 from dmpc_pitch.core.body_linear import body_rate_tf, coefficients
 from dmpc_pitch.core.delay import TransportDelay, split_delay_matrices
+from dmpc_pitch.core.limits import clamp_fin, clamp_fin_array
 from dmpc_pitch.core.lti import LTIBlock, StateSpace, discretize
-from dmpc_pitch.core.params import ActuatorParams, DMPCParams, ParameterError, RocketParams, SensorParams
+from dmpc_pitch.core.params import (
+    ActuatorParams,
+    DMPCParams,
+    ParameterError,
+    RocketParams,
+    SensorParams,
+    TimingParams,
+)
 from dmpc_pitch.core.sensor import RateSensor, sensor_tf
 
 P = RocketParams()
@@ -23,9 +31,10 @@ def test_core_never_imports_rclpy():
     code = ("import sys; sys.modules['rclpy'] = None; sys.modules['std_msgs'] = None;"
             "sys.modules['sensor_msgs'] = None;"
             "import pkgutil, importlib, dmpc_pitch.core, dmpc_pitch.sim, dmpc_pitch.analysis,"
-            " dmpc_pitch.repro;"
+            " dmpc_pitch.repro, dmpc_pitch.config, dmpc_pitch.timing;"
             "[importlib.import_module(m.name)"
-            " for p in (dmpc_pitch.core, dmpc_pitch.sim, dmpc_pitch.analysis, dmpc_pitch.repro)"
+            " for p in (dmpc_pitch.core, dmpc_pitch.config, dmpc_pitch.timing, dmpc_pitch.sim,"
+            " dmpc_pitch.analysis, dmpc_pitch.repro)"
             " for m in pkgutil.walk_packages(p.__path__, p.__name__ + '.')]")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=str(Path(__file__).parents[1]))
 
@@ -111,7 +120,18 @@ def test_actuator_limits_the_command():
     assert a.command(0, 0.3) == 0.05
     assert a.command(10_000_000, -7.0) == -0.05
     assert a.command(20_000_000, math.nan) == 0.0
-    assert saturate(math.inf, 0.05) == 0.05
+    assert a.command(30_000_000, math.inf) == 0.0          # core.limits: non-finite -> 0 here
+
+
+@pytest.mark.parametrize("u, safe, expected", [
+    (0.3, 0.0, 0.05), (-7.0, 0.0, -0.05), (0.01, 0.0, 0.01), (math.nan, 0.02, 0.02),
+    (math.inf, 0.02, 0.02), (-math.inf, -0.01, -0.01),
+])
+def test_one_clamp_one_rule_for_non_finite(u, safe, expected):
+    """The one clamp: within +-limit, and a non-finite value gives the given safe value."""
+    assert clamp_fin(u, 0.05, safe) == expected
+    arr = np.array([u, 0.0])
+    assert clamp_fin_array(arr, 0.05, safe)[0] == expected
 
 
 def test_sensor_pitch_is_integrated_measured_rate():
@@ -127,8 +147,9 @@ def test_sensor_pitch_is_integrated_measured_rate():
     (RocketParams, "m_kg", -260.0, "m_kg"),
     (RocketParams, "rho_kg_m3", math.nan, "finite"),
     (DMPCParams, "H", 0, "H"),
-    (DMPCParams, "Ts_s", 0.0, "Ts_s"),
-    (DMPCParams, "Ts_s", -0.01, "Ts_s"),
+    (TimingParams, "rate_hz", 0.0, "rate_hz"),
+    (TimingParams, "rate_hz", -100.0, "rate_hz"),
+    (TimingParams, "physics_rate_hz", 250.0, "multiple"),
     (ActuatorParams, "limit_rad", math.inf, "limit_rad"),
     (DMPCParams, "ar_reading", "exp(-Tr)", "ar_reading"),
     (DMPCParams, "H", 2.5, "integer"),

@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 
 from dmpc_pitch.core.body_linear import body_pitch_tf
-from dmpc_pitch.core.controllers import design_for_rocket
 from dmpc_pitch.core.decomposition import DecompositionError, decompose
 from dmpc_pitch.core.dmpc import DMPC, DMPCDesignError, design_dmpc, dmpc_gains
+from dmpc_pitch.core.laws import design_for_rocket
 from dmpc_pitch.core.params import DMPCParams, RocketParams
 
 P = RocketParams()
+TS = 0.01
 
 
 @pytest.mark.parametrize("num, den", [
@@ -46,17 +47,17 @@ def test_g0_zero_is_a_clear_error(H):
 
 def test_unstable_model_refused():
     with pytest.raises(DMPCDesignError, match="unstable"):
-        design_dmpc([1.0], [1.0, -1.0], DMPCParams())
+        design_dmpc([1.0], [1.0, -1.0], DMPCParams(), TS)
 
 
 def test_gains_follow_eq20_from_independent_computation():
     """g0 is the model's step response at t = H Ts (ZOH is exact for a step)."""
     p = DMPCParams()
-    d = design_for_rocket(P, p)
+    d = design_for_rocket(P, p, TS)
     num, den = body_pitch_tf(P)
-    resp = ct.step_response(ct.tf(num, den), T=np.linspace(0, p.H * p.Ts_s, 2001))
+    resp = ct.step_response(ct.tf(num, den), T=np.linspace(0, p.H * TS, 2001))
     assert d.g0 == pytest.approx(float(np.squeeze(resp.outputs)[-1]), rel=1e-6)
-    assert d.Kd == pytest.approx((1 - p.ar ** p.H) / d.g0, rel=1e-12)
+    assert d.Kd == pytest.approx((1 - p.ar(TS) ** p.H) / d.g0, rel=1e-12)
 
 
 @pytest.mark.parametrize("H", [2, 5, 20])
@@ -64,7 +65,7 @@ def test_gains_follow_eq20_from_independent_computation():
 def test_reference_trajectory_property(H, Tr):
     """Unconstrained, no delay, model = plant: the H-step prediction of the error is ar^H e(k)."""
     p = DMPCParams(H=H, Tr_s=Tr, model_delay_s=0.0)
-    d = design_for_rocket(P, p)
+    d = design_for_rocket(P, p, TS)
     ctrl = DMPC(d, limit_rad=1e9)
     # plant: the same discrete model (xm1, xm2)
     xm1 = np.zeros(d.n)
@@ -73,37 +74,37 @@ def test_reference_trajectory_property(H, Tr):
     AH = np.linalg.matrix_power(d.Am1, H)
     for _ in range(200):
         y = float(d.Cm1 @ xm1 + d.K * xm2)
-        u = ctrl.step(0, w, y)
+        u = ctrl.step(0, w, y, 0.0)
         Km = (AH - np.eye(d.n)) @ np.linalg.solve(d.Am1 - np.eye(d.n), d.Bm1)
         y_pred = float(d.Cm1 @ (AH @ xm1 + Km * u) + d.K * (xm2 + H * d.Ts_s * u))   # eq. (16)
-        assert w - y_pred == pytest.approx(p.ar ** H * (w - y), abs=1e-12)
+        assert w - y_pred == pytest.approx(p.ar(TS) ** H * (w - y), abs=1e-12)
         xm1 = d.Am1 @ xm1 + d.Bm1 * u
         xm2 += d.Ts_s * u
 
 
 def test_kernel_equals_reference_implementation():
-    d = design_for_rocket(P, DMPCParams())
+    d = design_for_rocket(P, DMPCParams(), TS)
     a, b = DMPC(d, 0.05), DMPC(d, 0.05)
     rng = np.random.default_rng(1)
     for _ in range(500):
         w, y = rng.uniform(-0.3, 0.3, 2)
-        assert a.step(0, w, y) == pytest.approx(b.step_reference(w, y), abs=1e-15)
-        np.testing.assert_allclose(a._z, b._z, atol=1e-15)
+        assert a.step(0, w, y, 0.0) == pytest.approx(b.step_reference(w, y), abs=1e-15)
+        np.testing.assert_allclose(a.state(), b.state(), atol=1e-15)
 
 
 def test_internal_model_sees_the_limited_input():
-    d = design_for_rocket(P, DMPCParams())
+    d = design_for_rocket(P, DMPCParams(), TS)
     c = DMPC(d, 0.05)
-    u = c.step(0, 10.0, 0.0)          # huge error: saturates
+    u = c.step(0, 10.0, 0.0, 0.0)     # huge error: saturates
     assert u == -0.05 if d.Kd < 0 else u == 0.05
     assert c.internals()["u_hist"][0] == u
 
 
 def test_reset_at_a_constant_input_is_an_equilibrium():
-    d = design_for_rocket(P, DMPCParams())
+    d = design_for_rocket(P, DMPCParams(), TS)
     c = DMPC(d, 0.05)
-    c.reset(u_prev_rad=0.02)
-    z0 = list(c._z)
+    c.restart(0.02)
+    z0 = c.state()
     c.step_reference(0.0, 0.0)  # the command changes, but the models were at rest for 0.02
     xm1 = np.asarray(z0[:d.n])
     np.testing.assert_allclose(d.Am1 @ xm1 + d.Bm1 * 0.02, xm1, atol=1e-12)
@@ -111,7 +112,7 @@ def test_reset_at_a_constant_input_is_an_equilibrium():
 
 def test_paper_gain_structure():
     """Kxm1 in the companion realization: two nearly opposite entries, as in the paper."""
-    d = design_for_rocket(P, DMPCParams())
+    d = design_for_rocket(P, DMPCParams(), TS)
     assert d.Kd < 0
     assert d.Kxm1[0] < 0 < d.Kxm1[1]
     assert abs(d.Kxm1[0] + d.Kxm1[1]) < 0.01
@@ -119,11 +120,11 @@ def test_paper_gain_structure():
 
 def test_realization_changes_kxm1_not_the_law():
     p = DMPCParams()
-    a = DMPC(design_for_rocket(P, p), 0.05)
-    b = DMPC(design_for_rocket(P, p.replace(realization="observable")), 0.05)
+    a = DMPC(design_for_rocket(P, p, TS), 0.05)
+    b = DMPC(design_for_rocket(P, p.replace(realization="observable"), TS), 0.05)
     assert a.design.Kd == pytest.approx(b.design.Kd, rel=1e-9)
     assert not np.allclose(a.design.Kxm1, b.design.Kxm1)
     rng = np.random.default_rng(2)
     for _ in range(300):
         w, y = rng.uniform(-0.2, 0.2, 2)
-        assert a.step(0, w, y) == pytest.approx(b.step(0, w, y), abs=1e-10)
+        assert a.step(0, w, y, 0.0) == pytest.approx(b.step(0, w, y, 0.0), abs=1e-10)

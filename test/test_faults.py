@@ -146,7 +146,7 @@ def test_fuzz_live_controller(procs, tmp_path):
     cfg = overlay(tmp_path, "fuzz", {"controller": {"safety.diagnostics_period_s": 0.2,
                                                     "safety.watchdog_periods": 100000,
                                                     "safety.startup_timeout_s": 1000.0}})
-    procs.node("controller", "dmpc_pitch.nodes.controller_node", params=[cfg])
+    procs.node("controller", "controller", params=[cfg])
     peer = Peer()
     try:
         wait_subscribed(peer, procs, "controller")
@@ -222,7 +222,7 @@ class Loop:
         self.folder = folder
         self.procs = Processes(folder)
         self.params = overlay(folder, "fast", {**FAST, **(params or {})})
-        self.module = f"dmpc_pitch.nodes.{controller}_node"
+        self.kind = controller
         self.prefix_rest, self.env_rest = list(prefix_rest), env_rest
         self.prefix_controller, self.env_controller = list(prefix_controller), env_controller
         rest = dict(prefix=self.prefix_rest, env=env_rest)
@@ -235,7 +235,7 @@ class Loop:
                                             f"output_dir:={self.bag_dir}"), **rest)
         for n in GRAPH_NODES:
             remap = ["-r", "imu:=imu_raw"] if n == "sensor" else []
-            self.procs.node(n, f"dmpc_pitch.nodes.{n}_node", *remap, params=[self.params], **rest)
+            self.procs.node(n, n, *remap, params=[self.params], **rest)
         self.relay_stats = folder / "relay.json"
         self.procs.start("relay", py("dmpc_pitch.bench.fault_tools", *relay_args, "--stats",
                                      str(self.relay_stats)), **rest)
@@ -243,7 +243,7 @@ class Loop:
         self.peer = Peer() if peer else None
 
     def start_controller(self, name: str):
-        return self.procs.node(name, self.module, params=[self.params],
+        return self.procs.node(name, self.kind, params=[self.params],
                                prefix=self.prefix_controller, env=self.env_controller)
 
     def wait_commands(self, n: int = 20, timeout: float = 120.0, name: str = "controller") -> None:
@@ -254,7 +254,7 @@ class Loop:
         assert ok and self.procs.alive(name), self.procs.log(name)[-2000:]
 
     def start_reference(self) -> None:
-        self.procs.node("reference", "dmpc_pitch.nodes.reference_node", params=[self.params],
+        self.procs.node("reference", "reference", params=[self.params],
                         prefix=self.prefix_rest, env=self.env_rest)
 
     def close(self):
@@ -561,7 +561,7 @@ def test_controller_against_a_replayed_flight(tmp_path, procs):
     flight = read_log(bag, topics={"/imu": ()})
     n_imu = len(flight.get("/imu"))
     cfg = overlay(tmp_path, "alone", {"controller": {"Tr_s": 1.0, "safety.diagnostics_period_s": 0.25}})
-    procs.node("controller", "dmpc_pitch.nodes.controller_node", params=[cfg])
+    procs.node("controller", "controller", params=[cfg])
     peer = Peer()
     try:
         wait_subscribed(peer, procs, "controller")
@@ -599,7 +599,7 @@ def test_float64_pitch_topic_live(tmp_path, procs):
 
     cfg = overlay(tmp_path, "topic", {"controller": {"telemetry.pitch_source": "topic",
                                                      "safety.diagnostics_period_s": 0.2}})
-    procs.node("controller", "dmpc_pitch.nodes.controller_node", params=[cfg])
+    procs.node("controller", "controller", params=[cfg])
     peer = Peer()
     pitch_pub = peer.node.create_publisher(Float64, "pitch/measured", 10)
     try:

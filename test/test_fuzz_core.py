@@ -9,7 +9,7 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dmpc_pitch.core.controllers import build_controller
+from dmpc_pitch.core.laws import build_law
 from dmpc_pitch.core.supervisor import Supervisor, SupervisorParams
 from dmpc_pitch.core.telemetry import ImuSample, TelemetryParams, quaternion_from_theta
 
@@ -57,7 +57,7 @@ TOTAL = {"imu": 0, "events": 0}
 
 def run_events(cfg, events):
     tel = TelemetryParams(pitch_source=cfg["source"], expected_frame_id=cfg["frame"])
-    sup = Supervisor(build_controller(cfg["kind"], LIMIT), LIMIT, 0.01,
+    sup = Supervisor(build_law(cfg["kind"], 0.01, LIMIT), LIMIT, 0.01,
                      SupervisorParams(safe_command_rad=cfg["safe"], watchdog_periods=cfg["periods"]),
                      tel)
     now, last, n_imu, n_pitch_refused = 0, 0, 0, 0

@@ -115,7 +115,7 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     (["--param", "actuator:delay_s:=2.0"],
      "bad parameter: actuator: delay_s = 2.0: expected a value in [0.0, 1.0] s"),
     (["--param", "actuator:delay_s:=abc"], "bad parameter: actuator: delay_s = 'abc': expected a number"),
-    (["--param", "nosuchnode:x:=1"], "unknown node 'nosuchnode'"),
+    (["--param", "nosuchnode:x:=1"], "node 'nosuchnode' is not a node of the package"),
     (["--config", "nosuch.yaml"], "--config nosuch.yaml: no such file"),
     (["--duration", "-1"], "--duration -1.0: expected > 0 s"),
     (["--physics-rate", "300"], "physics_rate_hz = 300.0: expected a rate whose period"),
@@ -135,15 +135,7 @@ def test_bad_argument_exit_status_from_the_command_line(tmp_path):
                        capture_output=True, text=True, env=ros_env(0, tmp_path), timeout=120, check=False)
     assert p.returncode == 2
     assert p.stderr.strip() == ("dmpc-pitch run: bad parameter: actuator: delay_s = 2.0: expected a value "
-                                "in [0.0, 1.0] s")
-
-
-def test_record_needs_the_recorder(monkeypatch, tmp_path):
-    monkeypatch.setitem(launcher.MODULES, "recorder", "dmpc_pitch.bag.no_such_recorder")
-    parser = __import__("argparse").ArgumentParser()
-    launcher.add_arguments(parser)
-    with pytest.raises(launcher.UsageError, match="--record needs the recorder node"):
-        launcher.plan(parser.parse_args(["--record", str(tmp_path / "bags")]))
+                                "in [0.0, 1.0] s (from --param actuator:delay_s)")
 
 
 def test_plan_passes_everything_to_the_nodes(tmp_path):
@@ -158,17 +150,18 @@ def test_plan_passes_everything_to_the_nodes(tmp_path):
     plant, comp = " ".join(p.commands["plant"]), " ".join(p.commands["compensator"])
     assert "--params-file" in plant and "compensator_nominal.yaml" in plant
     assert "corner_a0.6_d1.4.yaml" in plant
-    assert "plant:duration_s:=5.0" in plant and "plant:physics_rate_hz:=1000.0" in plant
+    assert "plant:duration_s:=5.0" in plant and "-p physics_rate_hz:=1000.0" in plant
     assert "compensator:Kp:=-2.0" in comp and "-r imu:=/telemetry/imu" in comp
     assert p.env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
 
 
 def test_ros_launch_file_mirrors_the_launcher():
-    """launch/loop.launch.py (needs ROS launch, not here): same executables, same arguments."""
+    """launch/loop.launch.py (needs ROS launch, not here): the same table of node kinds."""
     tree = ast.parse((ROOT / "launch" / "loop.launch.py").read_text())
     strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    for exe in ("plant", "actuator", "sensor", "reference", "dmpc_pitch", "controller", "compensator",
-                "use_sim_time", "dmpc_nominal.yaml", "compensator_nominal.yaml"):
-        assert exe in strings, exe
+    for word in ("plant", "dmpc_pitch", "use_sim_time"):
+        assert word in strings, word
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert "dmpc_pitch.config.kinds" in imported
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description"
                for n in ast.walk(tree))

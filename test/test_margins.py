@@ -15,10 +15,11 @@ from dmpc_pitch.analysis.margins import (
     plant_discrete,
     scenario_loop,
 )
-from dmpc_pitch.core.controllers import design_for_rocket
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.laws import design_for_rocket
 from dmpc_pitch.core.params import DMPCParams
 from dmpc_pitch.core.reference import ReferenceParams
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.sim.closed_loop import simulate
 
 Ts = 0.01
 
@@ -58,9 +59,9 @@ def test_linear_loop_equals_simulated_loop(kind):
     r = simulate(sc)
     P = plant_discrete(sc.rocket, sc.actuator, sc.sensor, Ts)
     if kind == "dmpc":
-        C = dmpc_controller(design_for_rocket(sc.rocket, sc.dmpc))
+        C = dmpc_controller(design_for_rocket(sc.rocket, sc.dmpc, sc.Ts_s))
     else:
-        C = compensator_controller(sc.compensator)
+        C = compensator_controller(sc.compensator, sc.Ts_s)
     assert np.max(np.abs(r.command_rad)) < 0.05                     # linear regime
     y = ct.forced_response(closed_loop(P, C), T=r.t_s, inputs=np.full(r.t_s.size, amp)).outputs
     np.testing.assert_allclose(r.pitch_meas_rad, y[0], atol=2e-4 * amp)

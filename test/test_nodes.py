@@ -15,9 +15,11 @@ import pytest
 import yaml
 from ros_helpers import ROOT, Procs, free_domain, procs, ros_domain  # noqa: F401 (fixtures)
 
+from dmpc_pitch.config import generate, schema
+from dmpc_pitch.config.build import law_from_config, scenario_from_configs
+from dmpc_pitch.config.loading import loop_configs
 from dmpc_pitch.core.params import ParameterError
-from dmpc_pitch.nodes import node_params as npar
-from dmpc_pitch.nodes.stats import Periods, percentile
+from dmpc_pitch.timing.stats import Periods, percentile
 
 NODES = ("plant", "actuator", "sensor", "controller", "compensator", "reference")
 CONFIGS = [str(ROOT / "config" / "dmpc_nominal.yaml"), str(ROOT / "config" / "compensator_nominal.yaml")]
@@ -28,36 +30,35 @@ CONFIGS = [str(ROOT / "config" / "dmpc_nominal.yaml"), str(ROOT / "config" / "co
 # --------------------------------------------------------------------------------------
 def test_generated_files_are_up_to_date():
     """config/*.yaml and the table in docs/parameters.md are what the specs generate."""
-    out = npar.generated_outputs(ROOT)
+    out = generate.generated_outputs(ROOT)
     assert ROOT / "docs" / "parameters.md" in out
     stale = [str(p.relative_to(ROOT)) for p, text in out.items() if not p.exists() or p.read_text() != text]
-    assert not stale, f"regenerate with python -m dmpc_pitch.nodes.node_params --write: {stale}"
+    assert not stale, f"regenerate with python -m dmpc_pitch.config.generate --write: {stale}"
 
 
 @pytest.mark.parametrize("controller", ["dmpc", "compensator"])
 def test_nominal_yaml_is_the_offline_nominal(controller):
     """The nominal files reproduce the offline defaults (except the physics step: 2.5 ms)."""
-    from dmpc_pitch.sim.closed_loop import LoopParams, Scenario
+    from dmpc_pitch.config.scenario import LoopParams, Scenario
+    from dmpc_pitch.core.params import TimingParams
 
     exe = "controller" if controller == "dmpc" else "compensator"
-    files = npar.load_yaml_files([ROOT / "config" / f"{controller}_nominal.yaml"])
-    configs = {n: npar.validate(n, npar.node_values(files, n))
-               for n in ("plant", "actuator", "sensor", exe, "reference")}
-    sc, ctrl = npar.scenario(configs, exe)
-    ref = Scenario(loop=LoopParams(controller=controller, physics_dt_s=0.0025))
-    for name in ("rocket", "actuator", "sensor", "reference", "loop"):
+    configs = loop_configs([ROOT / "config" / f"{controller}_nominal.yaml"], controller)
+    sc = scenario_from_configs(configs, exe)
+    ref = Scenario(loop=LoopParams(controller=controller), timing=TimingParams(physics_rate_hz=400.0))
+    for name in ("rocket", "actuator", "sensor", "reference", "loop", "timing"):
         assert getattr(sc, name) == getattr(ref, name), name
     if controller == "dmpc":
         assert sc.dmpc == ref.dmpc
-        assert ctrl.design.Kd == pytest.approx(-0.470355, rel=1e-5)
+        assert law_from_config(configs[exe]).design.Kd == pytest.approx(-0.470355, rel=1e-5)
 
 
 def test_corner_files_layer_on_the_nominal():
-    files = npar.load_yaml_files([ROOT / "config" / "dmpc_nominal.yaml",
-                                  ROOT / "config" / "corner_a0.6_d1.4.yaml"])
-    cfg = npar.validate("plant", npar.node_values(files, "plant"))
+    configs = loop_configs([ROOT / "config" / "dmpc_nominal.yaml", ROOT / "config" / "corner_a0.6_d1.4.yaml"],
+                           "dmpc")
+    cfg = configs["plant"]
     assert (cfg.values()["CLalpha_factor"], cfg.values()["CLdelta_factor"]) == (0.6, 1.4)
-    ctl = npar.validate("controller", npar.node_values(files, "controller"))
+    ctl = configs["controller"]
     assert ctl.values()["model.CLalpha_factor"] == 1.0        # the DMPC keeps the nominal model
 
 
@@ -73,12 +74,12 @@ def test_corner_files_layer_on_the_nominal():
 ])
 def test_validation_names_the_ros_parameter(node, values, pattern):
     with pytest.raises(ParameterError) as info:
-        npar.validate(node, values)
+        schema.validate(node, values)
     assert re.search(pattern, str(info.value)), str(info.value)
 
 
 def test_runtime_fields_are_the_specs_runtime_ones():
-    rt = {n: sorted(k for k, e in npar.entries(n).items() if e.runtime) for n in npar.NODES}
+    rt = {n: sorted(k for k, e in schema.entries(n).items() if e.runtime) for n in schema.NODES}
     assert rt["controller"] == ["Tr_s"]
     assert rt["compensator"] == ["Kp", "Kr"]
     assert all(not v for n, v in rt.items() if n not in ("controller", "compensator"))
@@ -86,7 +87,8 @@ def test_runtime_fields_are_the_specs_runtime_ones():
 
 def test_imu_round_trip_and_rep103_signs():
     pytest.importorskip("sensor_msgs")
-    from dmpc_pitch.nodes.telemetry import ImuReader, ImuWriter, TelemetryError
+    from dmpc_pitch.core.telemetry import TelemetryFilter
+    from dmpc_pitch.nodes.msgs import ImuWriter, imu_sample
 
     w = ImuWriter("imu_link", 3e-6, 1e-6)
     m = w.message(1_234_567_890_123, rate_rad_s=0.2, pitch_rad=0.1)    # nose up, pitching up
@@ -102,12 +104,11 @@ def test_imu_round_trip_and_rep103_signs():
     assert fwd_z == pytest.approx(math.sin(0.1), rel=1e-12)
     assert m.linear_acceleration_covariance[0] == -1.0
     assert m.angular_velocity_covariance[4] == 3e-6 and m.orientation_covariance[0] == 1e-6
-    t = ImuReader().read(m)
+    t = TelemetryFilter().imu(imu_sample(m), 1_234_567_890_123).sample     # the controller's reading
     assert t.t_ns == 1_234_567_890_123
     assert t.pitch_rad == pytest.approx(0.1, abs=1e-16) and t.rate_rad_s == 0.2
     m.orientation.y = math.nan
-    with pytest.raises(TelemetryError, match="non-finite"):
-        ImuReader().read(m)
+    assert TelemetryFilter().imu(imu_sample(m), 1_234_567_890_123).reason == "nonfinite"
 
 
 def test_percentile_and_missed_periods():
@@ -152,17 +153,23 @@ def test_ros2_run_layout(procs):  # noqa: F811
 BAD_START = {
     # name: (exe, ros args, expected line)
     "wrong_type": ("actuator", ["-p", "delay_s:=abc"],
-                   r"^actuator: bad parameter: delay_s = 'abc': expected a number in \[0\.0, 1\.0\] s$"),
+                   r"^actuator: bad parameter: delay_s = 'abc': expected a number in \[0\.0, 1\.0\] s "
+                   r"\(from -p delay_s:=abc\)$"),
     "out_of_range": ("actuator", ["--params-file", CONFIGS[0], "-p", "actuator:delay_s:=2.0"],
-                     r"^actuator: bad parameter: delay_s = 2\.0: expected a value in \[0\.0, 1\.0\] s$"),
+                     r"^actuator: bad parameter: delay_s = 2\.0: expected a value in \[0\.0, 1\.0\] s "
+                     r"\(from -p actuator:delay_s:=2\.0\)$"),
     "unknown_name": ("plant", ["--params-file", CONFIGS[0], "-p", "plant:CLalpha_factr:=0.6"],
-                     r"^plant: bad parameter: unknown parameter CLalpha_factr \(this node has: "),
+                     r"^plant: bad parameter: unknown parameter CLalpha_factr "
+                     r"\(from -p plant:CLalpha_factr:=0\.6\); "
+                     r"this node has: "),
     "nan": ("controller", ["--params-file", CONFIGS[0], "-p", "controller:Tr_s:=.nan"],
-            r"^controller: bad parameter: Tr_s = nan: expected a finite number in \(0\.0, inf\) s$"),
+            r"^controller: bad parameter: Tr_s = nan: expected a finite number in \(0\.0, inf\) s "
+            r"\(from -p "),
     "int_for_int": ("controller", ["-p", "H:=2.5"],
-                    r"^controller: bad parameter: H = 2\.5: expected an integer in \[1, 10000\] samples$"),
+                    r"^controller: bad parameter: H = 2\.5: expected an integer in \[1, 10000\] samples "
+                    r"\(from "),
     "relation": ("actuator", ["-p", "physics_rate_hz:=1000.0", "-p", "delay_s:=0.0155"],
-                 r"^actuator: bad parameter: physics_rate_hz -> step 0\.001: expected a step that divides"),
+                 r"^actuator: bad parameter: physics_rate_hz -> step 0\.001 s: expected a step that divides"),
     "rcl_type": ("sensor", ["-p", "use_sim_time:=5"], r"^sensor: bad parameter: .*use_sim_time"),
 }
 
@@ -203,8 +210,8 @@ def test_nodes_stop_on_sigint_while_the_loop_runs(procs, executor, mode):  # noq
     loop exchanges messages: each exits with status 0 before the launcher would send
     SIGTERM, and says nothing about it (no traceback, no FATAL from a callback).
 
-    (A SIGINT during a node's imports, before ``base.run``, ends it the Python way,
-    status -2, which the launcher also counts as a clean stop.)"""
+    (A SIGINT during a node's imports is a stop request too: ``nodes.entry`` installs the
+    handling before the imports, and the node ends with status 0.)"""
     from dmpc_pitch.launcher import SIGINT_WAIT_S
 
     ctl = STOP_RUNS[(executor, mode)]
@@ -216,7 +223,7 @@ def test_nodes_stop_on_sigint_while_the_loop_runs(procs, executor, mode):  # noq
                     "-p", f"executor:={executor}")
     for n in nodes:                    # each is past its imports (run() handles signals from there)
         procs.wait_line(n, READY[n], timeout=120.0)
-    procs.wait_line("plant", r"progress t = 1\.000 s", timeout=120.0)   # the loop is running
+    procs.wait_line("plant", r"progress t = [1-9]", timeout=120.0)   # the loop is running (t >= 1 s)
     time.sleep(random.uniform(0.0, 0.5))
     for n in nodes:
         os.killpg(procs.group.procs[n].popen.pid, signal.SIGINT)
@@ -281,7 +288,7 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
             else:
                 assert now != value, (name, now)          # refused: nothing changed
         procs.wait_line("controller", r"redesigned at run time.*Tr = 2 s.*Kd = ", 30.0)
-        procs.wait_line("compensator", r"changed at run time: Kp = -2", 30.0)
+        procs.wait_line("compensator", r"retuned at run time: Kp = -2", 30.0)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -298,15 +305,15 @@ def test_config_yaml_is_valid_ros_parameters():
 
 
 def test_explicit_gains_replace_the_designed_ones():
-    base = npar.validate("controller", {})
-    designed = npar.build_dmpc(base)
+    base = schema.validate("controller", {})
+    designed = law_from_config(base)
     d = designed.design
-    same = npar.build_dmpc(npar.validate("controller", {"explicit_gains": True, "Kd": d.Kd,
-                                                        "Kxm1": [float(v) for v in d.Kxm1]}))
-    other = npar.build_dmpc(npar.validate("controller", {"explicit_gains": True, "Kd": 2 * d.Kd,
-                                                         "Kxm1": [float(v) for v in d.Kxm1]}))
-    u = [designed.control(k, 0.1, 0.001 * k, 0.0) for k in range(50)]
-    assert [same.control(k, 0.1, 0.001 * k, 0.0) for k in range(50)] == u
-    assert [other.control(k, 0.1, 0.001 * k, 0.0) for k in range(50)] != u
+    same = law_from_config(schema.validate("controller", {"explicit_gains": True, "Kd": d.Kd,
+                                                          "Kxm1": [float(v) for v in d.Kxm1]}))
+    other = law_from_config(schema.validate("controller", {"explicit_gains": True, "Kd": 2 * d.Kd,
+                                                           "Kxm1": [float(v) for v in d.Kxm1]}))
+    u = [designed.step(k, 0.1, 0.001 * k, 0.0) for k in range(50)]
+    assert [same.step(k, 0.1, 0.001 * k, 0.0) for k in range(50)] == u
+    assert [other.step(k, 0.1, 0.001 * k, 0.0) for k in range(50)] != u
     with pytest.raises(ParameterError, match=r"Kxm1 = \[1\.0\]: expected 2 numbers"):
-        npar.build_dmpc(npar.validate("controller", {"explicit_gains": True, "Kd": 1.0, "Kxm1": [1.0]}))
+        law_from_config(schema.validate("controller", {"explicit_gains": True, "Kd": 1.0, "Kxm1": [1.0]}))

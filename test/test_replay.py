@@ -16,7 +16,9 @@ from test_bag_recorder import PY, env, own_domain, start_recorder, stop, wait_re
 
 from dmpc_pitch.bag.synth import cdr_float64, write_sim_recording
 from dmpc_pitch.bag.writer import BagWriter
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, simulate
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.params import TimingParams
+from dmpc_pitch.sim.closed_loop import simulate
 
 pytestmark = pytest.mark.ros
 INF = QosTime(9223372036, 854775807)
@@ -34,7 +36,8 @@ QOS = {"/pitch/reference": qos(QosReliability.RELIABLE, QosDurability.TRANSIENT_
 def source(tmp_path_factory):
     """A 4 s loop recording (synthetic from the offline loop), re-written with chosen QoS."""
     d = tmp_path_factory.mktemp("src")
-    r = simulate(Scenario(loop=LoopParams(controller="compensator", physics_dt_s=0.0025)), duration_s=4.0)
+    sc = Scenario(loop=LoopParams(controller="compensator"), timing=TimingParams(physics_rate_hz=400.0))
+    r = simulate(sc, duration_s=4.0)
     write_sim_recording(d / "syn.mcap", r)
     out = d / "source.mcap"
     with open(d / "syn.mcap", "rb") as f, BagWriter(out) as w:

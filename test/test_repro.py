@@ -7,7 +7,7 @@ import pytest
 
 from dmpc_pitch.cli import main
 from dmpc_pitch.core.body_linear import coefficients
-from dmpc_pitch.core.controllers import design_for_rocket
+from dmpc_pitch.core.laws import design_for_rocket
 from dmpc_pitch.core.params import DMPCParams, RocketParams
 from dmpc_pitch.repro import readings
 from dmpc_pitch.repro.report import f, vec
@@ -27,7 +27,7 @@ def _row(md: str, name: str) -> list[str]:
 
 def test_gain_table_equals_the_core(quick):
     _out, md = quick
-    d = design_for_rocket(RocketParams(), DMPCParams())
+    d = design_for_rocket(RocketParams(), DMPCParams(), 0.01)
     c = coefficients(RocketParams())
     assert _row(md, "Kd")[1:3] == [f(d.Kd), "-0.9297"]
     assert _row(md, "Kxm1, companion (MATLAB tf2ss)")[1:3] == [vec(d.Kxm1), "[-0.3959, 0.3967]"]
@@ -43,10 +43,10 @@ def test_readings_table_matches_an_independent_fit(quick):
     row = _row(md, "b1 CLdelta, a1 printed, ar = exp(-Ts/Tr)")
     rho_report = float(row[2])
     rhos = np.array([0.5, 0.7])
-    kd = [design_for_rocket(RocketParams(rho_kg_m3=r), DMPCParams()).Kd for r in rhos]
+    kd = [design_for_rocket(RocketParams(rho_kg_m3=r), DMPCParams(), 0.01).Kd for r in rhos]
     inv = np.interp(1 / readings.PAPER["Kd"], 1 / np.array(kd)[::-1], rhos[::-1])
     assert rho_report == pytest.approx(inv, abs=0.01)
-    assert row[1] == f(design_for_rocket(RocketParams(), DMPCParams()).Kd)
+    assert row[1] == f(design_for_rocket(RocketParams(), DMPCParams(), 0.01).Kd)
 
 
 def test_report_sections_and_figures(quick):

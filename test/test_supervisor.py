@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from dmpc_pitch.core.controllers import build_controller
-from dmpc_pitch.core.dmpc import linear_form
-from dmpc_pitch.core.params import ParameterError
+from dmpc_pitch.config.scenario import LoopParams, Scenario
+from dmpc_pitch.core.laws import build_law
+from dmpc_pitch.core.params import ParameterError, TimingParams
 from dmpc_pitch.core.supervisor import (
     ERROR,
     FAILSAFE,
@@ -19,7 +19,7 @@ from dmpc_pitch.core.supervisor import (
     SupervisorParams,
 )
 from dmpc_pitch.core.telemetry import ImuSample, quaternion_from_theta
-from dmpc_pitch.sim.closed_loop import LoopParams, Scenario, make_controller, simulate
+from dmpc_pitch.sim.closed_loop import simulate
 
 MS = 1_000_000
 TS_NS = 10 * MS
@@ -43,7 +43,7 @@ class Supervised:
         self.u = 0.0
         self.log = []
 
-    def control(self, t_ns, ref, pitch, rate):
+    def step(self, t_ns, ref, pitch, rate):
         self.sup.set_reference(ref)
         u = None if self.drop(t_ns) else self.sup.on_imu(sample(t_ns, pitch, rate), t_ns)
         safe = self.sup.on_timer(t_ns)
@@ -53,7 +53,7 @@ class Supervised:
 
 
 def scenario(kind):
-    return Scenario(loop=LoopParams(controller=kind, physics_dt_s=0.0025))
+    return Scenario(loop=LoopParams(controller=kind), timing=TimingParams(physics_rate_hz=400.0))
 
 
 @pytest.mark.parametrize("kind", ["dmpc", "compensator"])
@@ -61,7 +61,7 @@ def test_transparent_on_clean_data(kind):
     """With the default limits the supervised loop is the bare loop (rounding only)."""
     sc = scenario(kind)
     bare = simulate(sc, 10.0)
-    sup = Supervisor(make_controller(sc), LIMIT, 0.01)
+    sup = Supervisor(sc.law(), LIMIT, 0.01)
     sup_run = simulate(sc, 10.0, controller=Supervised(sup))
     np.testing.assert_allclose(sup_run.command_rad, bare.command_rad, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sup_run.pitch_rad, bare.pitch_rad, rtol=0, atol=1e-12)
@@ -71,7 +71,7 @@ def test_transparent_on_clean_data(kind):
 
 
 def test_reference_envelope_and_rate_limit():
-    law = build_controller("compensator", LIMIT)
+    law = build_law("compensator", 0.01, LIMIT)
     p = SupervisorParams(ref_min_rad=-0.2, ref_max_rad=0.3, ref_rate_max_rad_s=1.0)
     sup = Supervisor(law, LIMIT, 0.01, p)
     sup.set_reference(5.0)
@@ -89,7 +89,7 @@ def test_reference_envelope_and_rate_limit():
 
 def test_watchdog_fires_after_n_periods_and_reports():
     p = SupervisorParams(watchdog_periods=10, safe_command_rad=0.01)
-    sup = Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01, p)
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)
     sup.set_reference(0.1)
     for k in range(5):
         t = k * TS_NS
@@ -112,13 +112,13 @@ def test_watchdog_fires_after_n_periods_and_reports():
 
 
 def test_waiting_for_first_sample_gives_safe_value_after_deadline():
-    sup = Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
     assert sup.on_timer(0) is None and sup.health().level == WARN
     assert sup.on_timer(50 * TS_NS) is None
     assert sup.on_timer(51 * TS_NS) == 0.0 and sup.health().level == ERROR
     assert sup.counts["watchdog_trips"] == 0                   # not a trip: never ran
     # with a take-over position the way to the safe value is slewed
-    sup = Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
     sup.on_timer(0)
     sup.take_over(0.02)
     u = [sup.on_timer(k * TS_NS) for k in range(51, 60)]
@@ -127,7 +127,7 @@ def test_waiting_for_first_sample_gives_safe_value_after_deadline():
 
 def test_safe_value_outside_the_fin_limit_is_refused():
     with pytest.raises(ParameterError, match="safe_command_rad"):
-        Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01, SupervisorParams(safe_command_rad=0.06))
+        Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(safe_command_rad=0.06))
     with pytest.raises(ParameterError, match="ref_min_rad"):
         SupervisorParams(ref_min_rad=0.2, ref_max_rad=0.1)
 
@@ -138,7 +138,7 @@ def test_dropout_failsafe_and_bumpless_recovery(kind):
     sc = scenario(kind)
     p = SupervisorParams(safe_command_rad=0.0, recovery_slew_rad_s=0.5)
     drop_from, drop_to = 5000 * MS, 5500 * MS
-    loop = Supervised(Supervisor(make_controller(sc), LIMIT, 0.01, p),
+    loop = Supervised(Supervisor(sc.law(), LIMIT, 0.01, p),
                       drop=lambda t: drop_from <= t < drop_to)
     res = simulate(sc, 40.0, controller=loop)
     clean = simulate(sc, 40.0)
@@ -161,63 +161,76 @@ def test_dropout_failsafe_and_bumpless_recovery(kind):
 
 
 def test_recovery_reinitialises_the_dmpc_at_the_last_applied_command():
-    law = build_controller("dmpc", LIMIT)
+    law = build_law("dmpc", 0.01, LIMIT)
     p = SupervisorParams(safe_command_rad=0.02)
     sup = Supervisor(law, LIMIT, 0.01, p)
     sup.on_imu(sample(0), 0)
     sup.on_timer(20 * TS_NS)
-    ref = build_controller("dmpc", LIMIT)
-    ref.reset(u_prev_rad=0.02)
-    expected_z = list(ref._z)
+    ref = build_law("dmpc", 0.01, LIMIT)
+    ref.restart(0.02)
+    expected_z = ref.state()
     u = sup.on_imu(sample(21 * TS_NS), 21 * TS_NS)
-    u_ref = ref.step(0, 0.0, 0.0)
+    u_ref = ref.step(0, 0.0, 0.0, 0.0)
     assert expected_z[-1] == 0.02
     assert abs(u - 0.02) <= 0.5 * 0.01 + 1e-15                 # slewed from the safe value
     # the model saw the applied (slewed) input: equal to a reset model stepped then corrected
     ref.applied(u)
-    assert law._z == pytest.approx(ref._z, abs=1e-15)
+    assert law.state() == pytest.approx(ref.state(), abs=1e-15)
     assert u_ref != u
 
 
 def test_applied_input_correction_equals_the_linear_form():
-    law = build_controller("dmpc", LIMIT)
-    L, M, N = linear_form(law.design)
+    law = build_law("dmpc", 0.01, LIMIT)
+    M, N = law.form.M, law.form.N
     rng = np.random.default_rng(1)
     for _ in range(50):
-        z = np.array(law._z)
-        law.step(0, rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))
+        z = np.array(law.state())
+        law.step(0, rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), 0.0)
         u_applied = float(rng.uniform(-LIMIT, LIMIT))
         law.applied(u_applied)
-        np.testing.assert_allclose(law._z, M @ z + N * u_applied, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(law.state(), M @ z + N * u_applied, rtol=1e-12, atol=1e-15)
 
 
 def test_missed_samples_advance_the_law_with_the_held_command():
-    law = build_controller("dmpc", LIMIT)
+    law = build_law("dmpc", 0.01, LIMIT)
     sup = Supervisor(law, LIMIT, 0.01)
     sup.set_reference(0.1)
-    twin = build_controller("dmpc", LIMIT)
+    twin = build_law("dmpc", 0.01, LIMIT)
     u0 = sup.on_imu(sample(0), 0)
-    assert twin.step(0, 0.1, 0.0) == u0
+    assert twin.step(0, 0.1, 0.0, 0.0) == u0
     u1 = sup.on_imu(sample(3 * TS_NS), 3 * TS_NS)                # samples 1 and 2 lost
     for _ in range(2):
-        twin.step(0, 0.1, 0.0)
+        twin.step(0, 0.1, 0.0, 0.0)
         twin.applied(u0)
-    assert twin.step(0, 0.1, 0.0) == pytest.approx(u1, abs=1e-15)
+    assert twin.step(0, 0.1, 0.0, 0.0) == pytest.approx(u1, abs=1e-15)
     assert sup.counts["catchup_steps"] == 2
 
 
 class BadLaw:
+    """A ControlLaw whose commands are given (and may be absurd or raise)."""
+
+    Ts_s, limit_rad, u_rad = 0.01, LIMIT, 0.0
+
     def __init__(self, outputs):
         self.outputs = iter(outputs)
 
-    def control(self, t_ns, ref, pitch, rate):
+    def step(self, t_ns, ref, pitch, rate):
         v = next(self.outputs)
         if isinstance(v, Exception):
             raise v
         return v
 
-    def reset(self):
+    def applied(self, u_rad):
         pass
+
+    def restart(self, u_rad=0.0, pitch_rad=0.0, rate_rad_s=0.0):
+        pass
+
+    def retune(self, params):
+        pass
+
+    def internals(self):
+        return {}
 
 
 def test_output_is_always_finite_and_limited_even_from_a_broken_law():
@@ -241,7 +254,7 @@ def test_saturation_time_and_warning():
 
 
 def test_health_levels_follow_the_window():
-    sup = Supervisor(build_controller("compensator", LIMIT), LIMIT, 0.01)
+    sup = Supervisor(build_law("compensator", 0.01, LIMIT), LIMIT, 0.01)
     sup.on_imu(sample(0), 0)
     assert sup.health().level == OK
     sup.on_imu(ImuSample(TS_NS, wy_rad_s=math.inf), TS_NS)
@@ -254,7 +267,7 @@ def test_health_levels_follow_the_window():
 def test_refused_first_sample_gives_the_safe_value_and_a_slewed_start():
     """One command per sample: before any valid one, the safe value; then no jump from it."""
     p = SupervisorParams(safe_command_rad=0.03, recovery_slew_rad_s=0.5)
-    sup = Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01, p)
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)
     sup.set_reference(-0.3)
     assert sup.on_imu(ImuSample(0, wy_rad_s=math.nan), 0) == 0.03
     u = [sup.on_imu(sample(k * TS_NS), k * TS_NS) for k in range(1, 30)]
@@ -263,7 +276,7 @@ def test_refused_first_sample_gives_the_safe_value_and_a_slewed_start():
 
 
 def test_take_over_from_the_fins_another_controller_left():
-    sup = Supervisor(build_controller("dmpc", LIMIT), LIMIT, 0.01)
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01)
     sup.take_over(-0.03)
     sup.set_reference(0.2)
     u, states = [], []
@@ -289,7 +302,7 @@ def test_offline_loss_and_delay(kind):
                               ("drop 30 %", 0.0, 0.3)):
         sc = scenario(kind).with_(dmpc=DMPCParams(Tr_s=1.0), actuator=ActuatorParams(delay_s=0.015 + extra))
         lost = set(np.nonzero(np.random.default_rng(0).random(3001) < drop)[0])
-        sup = Supervisor(make_controller(sc), LIMIT, 0.01)
+        sup = Supervisor(sc.law(), LIMIT, 0.01)
         r = simulate(sc, 30.0, controller=Supervised(sup, drop=lambda t, lost=lost: t // TS_NS in lost))
         rows[name] = step_metrics(r.t_s, r.pitch_rad, 0.1)
         m = rows[name]

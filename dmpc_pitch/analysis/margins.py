@@ -11,10 +11,10 @@ so ``control.stability_margins(L)`` gives the usual margins of negative unity fe
   exact sampled model of Ga Grb Gs (eq. (11)-(12)) with the sensor's integrated pitch,
   and the delay Td represented exactly by the split interval (Td = m Ts + f,
   ``core.delay.split_delay_matrices``): x(k+1) = Phi x + G_old u(k-m-1) + G_new u(k-m).
-- C(z) of the DMPC: the law is linear when unsaturated; ``core.dmpc.linear_form``
-  gives u = Kd (w - yp) + L z, z+ = M z + N u, so with w = 0
-  z+ = (M + N L) z - N Kd yp, u = L z - Kd yp.
-- C(z) of the compensator, eq. (23): u = -Kp theta - Kr Gf(z) omega_s.
+- C(z) of either law: unsaturated it is its linear form (``core.linear_law``),
+  u = L z + d v, z+ = M z + N u + E v with v = [w, yp, q], so
+  z+ = (M + N L) z + (N d + E) v, u = L z + d v (DMPC: eq. (19)-(20); compensator:
+  eq. (23), u = Kp (w - theta) - Kr Gf(z) omega_s).
 
 Delay margin: the extra continuous delay that turns the phase margin at a gain
 crossover w_c to zero, DM = PM / w_c, the smallest over all crossovers. For a sampled
@@ -33,10 +33,11 @@ import numpy as np
 
 from ..core.actuator import actuator_tf
 from ..core.body_linear import body_rate_tf
-from ..core.compensator import rate_filter_discrete
-from ..core.controllers import design_for_rocket
+from ..core.compensator import linear_form as compensator_form
 from ..core.delay import split_delay_matrices
-from ..core.dmpc import DMPCDesign, linear_form
+from ..core.dmpc import DMPCDesign
+from ..core.dmpc import linear_form as dmpc_form
+from ..core.linear_law import LinearForm
 from ..core.lti import StateSpace
 from ..core.params import ActuatorParams, CompensatorParams, RocketParams, SensorParams
 from ..core.sensor import sensor_tf
@@ -115,28 +116,20 @@ def closed_loop_radius(plant_abc, controller: ct.StateSpace) -> float:
 # --------------------------------------------------------------------------------------
 # The controllers as linear systems (reference = 0)
 # --------------------------------------------------------------------------------------
+def law_controller(form: LinearForm) -> ct.StateSpace:
+    """Either law, unsaturated, from [ref, pitch, rate] to u (its linear form)."""
+    A, B, C, D = form.state_space()
+    return ct.ss(A, B, C, D, form.Ts_s, inputs=["ref", "pitch", "rate"], outputs=["u"])
+
+
 def dmpc_controller(design: DMPCDesign) -> ct.StateSpace:
-    """Unsaturated DMPC from [ref, pitch, rate] to u (rate unused), eq. (19)-(20).
-
-    u = Kd (w - yp) + L z and z+ = M z + N u give z+ = (M + N L) z + N Kd (w - yp).
-    """
-    L, M, N = linear_form(design)
-    Kd = design.Kd
-    B = np.zeros((L.size, 3))
-    B[:, 0], B[:, 1] = N * Kd, -N * Kd
-    D = np.array([[Kd, -Kd, 0.0]])
-    return ct.ss(M + np.outer(N, L), B, L[None, :], D, design.Ts_s,
-                 inputs=["ref", "pitch", "rate"], outputs=["u"])
+    """Unsaturated DMPC from [ref, pitch, rate] to u (rate unused), eq. (19)-(20)."""
+    return law_controller(dmpc_form(design))
 
 
-def compensator_controller(p: CompensatorParams) -> ct.StateSpace:
+def compensator_controller(p: CompensatorParams, Ts_s: float) -> ct.StateSpace:
     """Compensator eq. (23) from [ref, pitch, rate] to u: u = Kp (w - theta) - Kr Gf(z) omega."""
-    A, B, C, D = rate_filter_discrete(p)
-    Bc = np.zeros((2, 3))
-    Bc[:, 2] = B
-    Dc = np.array([[p.Kp, -p.Kp, -p.Kr * D]])
-    return ct.ss(A, Bc, -p.Kr * C[None, :], Dc, p.Ts_s,
-                 inputs=["ref", "pitch", "rate"], outputs=["u"])
+    return law_controller(compensator_form(p, Ts_s))
 
 
 def feedback_part(controller: ct.StateSpace) -> ct.StateSpace:
@@ -150,9 +143,9 @@ def dmpc_feedback(design: DMPCDesign) -> ct.StateSpace:
     return feedback_part(dmpc_controller(design))
 
 
-def compensator_feedback(p: CompensatorParams) -> ct.StateSpace:
+def compensator_feedback(p: CompensatorParams, Ts_s: float) -> ct.StateSpace:
     """Compensator from [pitch, rate] to u with w = 0: u = -Kp theta - Kr Gf(z) omega."""
-    return feedback_part(compensator_controller(p))
+    return feedback_part(compensator_controller(p, Ts_s))
 
 
 def closed_loop(plant: ct.StateSpace, controller: ct.StateSpace) -> ct.StateSpace:
@@ -172,14 +165,12 @@ def scenario_loop(sc, kind: str, CLalpha_factor: float = 1.0, CLdelta_factor: fl
     increased by ``extra_delay_s`` (the controller's internal model keeps its own)."""
     if kind not in KINDS:
         raise ValueError(f"kind = {kind!r}: expected one of {KINDS}")
-    Ts = sc.loop.Ts_s if Ts_s is None else Ts_s
+    Ts = sc.Ts_s if Ts_s is None else Ts_s
+    if Ts != sc.Ts_s:
+        sc = sc.with_(timing=sc.timing.replace(rate_hz=1.0 / Ts, physics_rate_hz=1.0 / Ts))
     plant = plant_discrete(sc.rocket.varied(CLalpha_factor, CLdelta_factor), sc.actuator,
                            sc.sensor, Ts, delay_s=sc.actuator.delay_s + extra_delay_s)
-    if kind == "dmpc":
-        design_rocket = sc.design_rocket or sc.rocket.varied(1.0, 1.0)
-        ctrl = dmpc_feedback(design_for_rocket(design_rocket, sc.dmpc.replace(Ts_s=Ts)))
-    else:
-        ctrl = compensator_feedback(sc.compensator.replace(Ts_s=Ts))
+    ctrl = feedback_part(law_controller(sc.with_(loop=sc.loop.replace(controller=kind)).law().form))
     return loop_transfer(plant, ctrl)
 
 

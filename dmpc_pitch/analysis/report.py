@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.params import ActuatorParams
+from ..timing.lockstep import STREAMS
 from . import flight, metrics
 from .log import Log, LogError, parse_spec, read_log, signal
-
-FIN_LIMIT_RAD = 0.05          # core.params.ActuatorParams.limit_rad (the paper's fin limit)
 
 
 @dataclass
@@ -40,8 +40,8 @@ class AnalysisOptions:
     command: str = "/fin/command:data"
     deflection: str = "/fin/deflection:data"
     imu: str = "/imu"                            # sensor samples: timing, latency, measured pitch
-    limit_rad: float = FIN_LIMIT_RAD
-    Ts_s: float = 0.01                           # controller period (missed ticks)
+    limit_rad: float = ActuatorParams().limit_rad  # the fin limit the loop ran with
+    Ts_s: float = 0.0                            # controller period (missed ticks); 0: from the Imu
     settling_band: float = 0.02
     cutoff_hz: float = metrics.OSCILLATION_CUTOFF_HZ
     times: str = "auto"                          # auto | stamp | sequence (see sample_times)
@@ -49,11 +49,9 @@ class AnalysisOptions:
 
 
 _FALLBACK = {"pitch": "/imu:pitch", "rate": "/imu:rate"}
-#: this package's counted topics in sim time (docs/topics.md, "Which sample a message is"):
-#: the i-th message of a publisher is for t = t0 + (i + offset) * period
-COUNTED = {"/pitch/true": ("physics", 0), "/pitch_rate/true": ("physics", 0),
-           "/fin/deflection": ("physics", 1), "/pitch/reference": ("tick", 0),
-           "/fin/command": ("tick", 0)}
+#: this package's counted topics in sim time (``timing.lockstep``): the i-th message of a
+#: publisher is for t = t0 + (i + offset) * period
+COUNTED = STREAMS
 TIMES = ("auto", "stamp", "sequence")
 _DEFAULTS = AnalysisOptions()
 
@@ -197,7 +195,7 @@ def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> 
     out["spectrum"] = spec
 
     # timing
-    Ts_ns = int(round(o.Ts_s * 1e9))
+    Ts_ns = int(round(o.Ts_s * 1e9)) if o.Ts_s > 0 else _imu_period_ns(log, o)
     cmd_series = log.get(parse_spec(o.command)[0])
     timing = dict(command_period=flight.periods(cmd[0], Ts_ns))
     if imu is not None and len(imu):
@@ -221,6 +219,18 @@ def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> 
     out["read_s"] = t_read
     out["analyze_s"] = time.perf_counter() - t_start
     return _clean(out), arrays
+
+
+def _imu_period_ns(log: Log, o: AnalysisOptions) -> int:
+    """The controller period from the Imu stamps (median step), else the default Ts."""
+    from ..core.params import TimingParams
+
+    imu = log.series.get(parse_spec(o.imu)[0])
+    if imu is not None and len(imu) > 2:
+        step = float(np.median(np.diff(np.sort(imu.stamp_ns))))
+        if step > 0:
+            return int(round(step))
+    return TimingParams().Ts_ns
 
 
 def analyze(path: Path | str, options: AnalysisOptions | dict | None = None) -> dict:

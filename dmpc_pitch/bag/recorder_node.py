@@ -1,6 +1,9 @@
 """``recorder`` node: the loop's topics as raw CDR into one MCAP file (``bag.writer``).
 
-    recorder --ros-args -p output_dir:=bags [-p use_sim_time:=true] [-p topics:="['/imu']"]
+    recorder --ros-args [-p output_dir:=recordings] [-p use_sim_time:=true] [-p topics:="['/imu']"]
+
+Parameters: ``config.schema.RecorderParams`` (docs/parameters.md); the default output
+directory is ``recordings/`` in the working directory.
 
 Times (docs/recording.md): in real-time mode ``log_time`` is the middleware's receive
 time and ``publish_time`` the publisher's send time (DDS source timestamp), both on the
@@ -19,22 +22,20 @@ from __future__ import annotations
 
 import importlib
 import json
-import signal
 import sys
 import time
 from collections import deque
 
-import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 
+from ..config.schema import RecorderParams
+from ..config.topics import LOOP_TOPICS
+from ..nodes.base import DescribedNode, run
 from .errors import BagError
 from .qos import adapted, to_rosbags
 from .sequence import SequenceTracker
 from .simclock import SimClockMap
-from .topics import LOOP_TOPICS
-from .writer import CHUNK_BYTES, CHUNK_PERIOD_S, COMPRESSIONS, create_unique, embedded_stamp_ns
+from .writer import create_unique, embedded_stamp_ns
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 #: what rclpy's native calls raise on a handle that went bad (a crash seen once in the
@@ -53,28 +54,17 @@ def message_class(msgtype: str):
         raise BagError(f"message type {msgtype!r}: expected an installed pkg/msg/Type") from None
 
 
-class Recorder(Node):
+class Recorder(DescribedNode):
     """Subscribes (raw) to ``topics``, writes every message with both times and its sequence."""
 
-    def __init__(self):
-        super().__init__("recorder")
-        p = self.declare_parameter
-        self.output_dir = p("output_dir", "bags").value
-        prefix = p("prefix", "run").value
-        topics = list(p("topics", list(LOOP_TOPICS)).value)
-        extra = list(p("types", [""]).value)                  # "topic=pkg/msg/Type" entries
-        compression = p("compression", "zstd").value
-        chunk_bytes = p("chunk_bytes", CHUNK_BYTES).value
-        chunk_period_s = p("chunk_period_s", CHUNK_PERIOD_S).value
-        self.depth = p("queue_depth", 10000).value     # >= every publisher's history
-        fsync = p("fsync", False).value
-        self.poll_s = p("poll_period_s", 0.005).value
-        if not (isinstance(self.poll_s, float) and 0 < self.poll_s <= 0.1):
-            raise BagError(f"poll_period_s = {self.poll_s!r}: expected a value in (0, 0.1] s")
-        if compression not in COMPRESSIONS:
-            raise BagError(f"compression = {compression!r}: expected one of {', '.join(COMPRESSIONS)}")
-        if not (isinstance(self.depth, int) and self.depth >= 1):
-            raise BagError(f"queue_depth = {self.depth!r}: expected an integer >= 1")
+    def __init__(self, args: list[str]):
+        super().__init__("recorder", args)
+        p: RecorderParams = self.config[RecorderParams]
+        self.output_dir = p.output_dir
+        topics = list(p.topics)
+        extra = list(p.types)                                # "topic=pkg/msg/Type" entries
+        self.depth = p.queue_depth                           # >= every publisher's history
+        self.poll_s = p.poll_period_s
         self.types = {t: LOOP_TOPICS[t] for t in topics if t in LOOP_TOPICS}
         for entry in filter(None, extra):
             topic, sep, msgtype = entry.partition("=")
@@ -106,13 +96,14 @@ class Recorder(Node):
         self._started = time.monotonic()
         self._ws, self._ws_subs = None, None      # wait set and the subscriptions it was made for
         self._check_graph()
-        self.writer = create_unique(self.output_dir, prefix, compression=compression,   # last
-                                    chunk_bytes=chunk_bytes, chunk_period_s=chunk_period_s, fsync=fsync)
+        self.writer = create_unique(self.output_dir, p.prefix, compression=p.compression,   # last
+                                    chunk_bytes=p.chunk_bytes, chunk_period_s=p.chunk_period_s,
+                                    fsync=p.fsync)
         self.path = self.writer.path
         # the launcher starts the loop after this line: every topic of known type is subscribed
         self.get_logger().info(
-            f"recording {len(topics)} topics to {self.path} ({compression}, chunks <= "
-            f"{chunk_bytes // 1024} KiB or {chunk_period_s:g} s, "
+            f"recording {len(topics)} topics to {self.path} ({p.compression}, chunks <= "
+            f"{p.chunk_bytes // 1024} KiB or {p.chunk_period_s:g} s, "
             f"{'sim' if self.sim_time else 'system'} time); ready, {len(self.subs)} subscribed")
 
     # ---- subscriptions --------------------------------------------------------------
@@ -343,7 +334,38 @@ class Recorder(Node):
                           native_errors=self.native_errors.get(f"take {t}", 0))
         return out
 
-    def finish(self) -> int:
+    def work(self, stop) -> int:
+        """The recorder's loop until ``stop`` (SIGINT / SIGTERM) or a write failure; then
+        what has already arrived (bounded), and the file is closed. Exit status."""
+        internal = None
+        try:
+            while not stop and not self.failed:
+                self.wait_for_data(WAIT_S)          # sleeps while nothing arrives
+                t = time.monotonic()
+                self.step(t)
+                time.sleep(max(0.0, t + self.poll_s - time.monotonic()))   # then batch
+            start = time.monotonic()
+            while not self.failed and time.monotonic() - start < 2.0:
+                time.sleep(0.05)
+                if self.step(time.monotonic()) == 0:
+                    break
+        except Exception as exc:                # a bug or a native failure: still close the file
+            internal = f"{type(exc).__name__}: {exc}"
+        if not self.failed:
+            try:
+                self.drain(force=True)
+            except OSError as exc:
+                self._fail(exc)
+            except Exception as exc:
+                internal = internal or f"{type(exc).__name__}: {exc}"
+        code = self.close_file()
+        if internal:
+            print(f"recorder: stopped by an internal error ({internal}); {self.path} is closed "
+                  "and holds what was recorded until then", file=sys.stderr)
+            code = code or 1
+        return code
+
+    def close_file(self) -> int:
         """Close the file; 0 if complete, 1 if writing failed (what is on disk is kept)."""
         stats = self.stats()
         dropped = sum(s["dropped"] for s in stats.values())
@@ -383,52 +405,8 @@ def _unused(_msg, _info) -> None:        # subscriptions need a callback; drain(
     raise AssertionError("the recorder's subscriptions are not spun")
 
 
-def main(args: list[str] | None = None) -> int:
-    stop = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    try:
-        try:
-            node = Recorder()
-        except BagError as exc:
-            print(f"recorder: {exc}", file=sys.stderr)
-            return 2
-        except Exception as exc:               # parameter of the wrong type, ...
-            print(f"recorder: {type(exc).__name__}: {exc}", file=sys.stderr)
-            return 2
-        internal = None
-        try:
-            while not stop and not node.failed:
-                node.wait_for_data(WAIT_S)          # sleeps while nothing arrives
-                t = time.monotonic()
-                node.step(t)
-                time.sleep(max(0.0, t + node.poll_s - time.monotonic()))   # then batch
-            # what has already arrived (bounded), then close the file
-            start = time.monotonic()
-            while not node.failed and time.monotonic() - start < 2.0:
-                time.sleep(0.05)
-                if node.step(time.monotonic()) == 0:
-                    break
-        except Exception as exc:                # a bug or a native failure: still close the file
-            internal = f"{type(exc).__name__}: {exc}"
-        if not node.failed:
-            try:
-                node.drain(force=True)
-            except OSError as exc:
-                node._fail(exc)
-            except Exception as exc:
-                internal = internal or f"{type(exc).__name__}: {exc}"
-        code = node.finish()
-        if internal:
-            print(f"recorder: stopped by an internal error ({internal}); {node.path} is closed "
-                  "and holds what was recorded until then", file=sys.stderr)
-            code = code or 1
-        node.destroy_node()
-        return code
-    finally:
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args: list[str] | None = None, exit_process: bool = True) -> int:
+    return run(Recorder, "recorder", args, exit_process=exit_process)
 
 
 if __name__ == "__main__":

@@ -3,16 +3,18 @@
     replay --ros-args -p bag:=bags/sample_dmpc.mcap [-p rate:=2.0] [-p start_offset_s:=5.0]
            [-p topics:="['/imu', '/pitch/reference']"] [-p remap:="['/imu=/imu_replayed']"]
            [-p clock:=true] [-p clock_rate_hz:=100.0] [-p wait_for_subscribers_s:=2.0]
-           [-p message_order:=sent]
+           [-p message_order:=received]
 
-- timing: messages go out in the order and with the spacing of their receive time
-  (``message_order:=received``, the default: the MCAP log_time, as ``ros2 bag play``
-  does) or of their send time (``sent``: the MCAP publish_time, or the log time where a
-  recording has none); one at time t is published at wall time
-  W0 + (t - (t_first + start_offset_s)) / rate. Use ``sent`` to feed a controller from
-  a real-time recording whose recorder matched a publisher late: what came from the
-  publisher's history was received after newer samples, and in receive order the
-  controller would see those stamps go backwards (and refuse them);
+Parameters: ``config.schema.ReplayParams`` (docs/parameters.md).
+
+- timing: messages go out in the order and with the spacing of their send time
+  (``message_order:=sent``, the default: the MCAP publish_time, or the log time where a
+  recording has none) or of their receive time (``received``: the MCAP log_time, as
+  ``ros2 bag play`` does); one at time t is published at wall time
+  W0 + (t - (t_first + start_offset_s)) / rate. Send order is the default because it is
+  what a controller fed from a recording needs: in a real-time recording whose recorder
+  matched a publisher late, what came from the publisher's history was received after
+  newer samples, and in receive order the controller would see those stamps go backwards;
 - QoS: each topic's publisher uses the first of its recorded ``offered_qos_profiles``
   (reliability, durability, history, deadline, lifespan, liveliness; a keep-last depth
   of at least 10, because discovery does not carry the depth);
@@ -28,54 +30,32 @@ parameter (one line on stderr).
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 
 import numpy as np
-import rclpy
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
+from rclpy.duration import Duration
 
+from ..config.schema import ReplayParams
+from ..nodes.base import DescribedNode, run
 from .errors import BagError
 from .qos import to_rclpy
 from .recorder_node import message_class
 
-ORDERS = ("sent", "received")
 
-
-class Replay(Node):
+class Replay(DescribedNode):
     """Opens the recording, makes one publisher per selected topic."""
 
-    def __init__(self):
-        super().__init__("replay")
-        p = self.declare_parameter
-        self.bag = p("bag", "").value
-        self.rate = float(p("rate", 1.0).value)
-        self.offset_s = float(p("start_offset_s", 0.0).value)
-        topics = [t for t in p("topics", [""]).value if t]
-        remap = [r for r in p("remap", [""]).value if r]
-        self.clock = bool(p("clock", False).value)
-        self.clock_rate_hz = float(p("clock_rate_hz", 100.0).value)
-        self.wait_s = float(p("wait_for_subscribers_s", 0.0).value)
-        self.order = p("message_order", "received").value
+    def __init__(self, args: list[str]):
+        super().__init__("replay", args)
+        p: ReplayParams = self.config[ReplayParams]
+        self.bag, self.rate, self.offset_s = p.bag, p.rate, p.start_offset_s
+        self.clock, self.clock_rate_hz = p.clock, p.clock_rate_hz
+        self.wait_s, self.order = p.wait_for_subscribers_s, p.message_order
         if not self.bag:
             raise BagError("bag: expected the path of an MCAP recording (-p bag:=FILE)")
-        if not self.rate > 0:
-            raise BagError(f"rate = {self.rate!r}: expected a factor > 0")
-        if self.offset_s < 0:
-            raise BagError(f"start_offset_s = {self.offset_s!r}: expected >= 0")
-        if self.order not in ORDERS:
-            raise BagError(f"message_order = {self.order!r}: expected one of {', '.join(ORDERS)}")
-        if self.clock and not self.clock_rate_hz > 0:
-            raise BagError(f"clock_rate_hz = {self.clock_rate_hz!r}: expected > 0")
-        self.renames = {}
-        for r in remap:
-            a, sep, b = r.partition("=")
-            if not sep or not a or not b:
-                raise BagError(f"remap entry {r!r}: expected 'from=to'")
-            self.renames[a] = b
-        self._open(topics)
+        self.renames = dict(r.split("=", 1) for r in p.remap)
+        self._open(list(p.topics))
 
     def _open(self, topics: list[str]) -> None:
         from rosbags.rosbag2.metadata import parse_qos
@@ -172,36 +152,23 @@ class Replay(Node):
             publish_clock(self.t_last)
         return n
 
+    def work(self, stop) -> int:
+        """Wait for subscribers (if asked), play, let reliable readers have it all; status 0."""
+        self.wait_for_subscribers(stop)
+        t = time.monotonic()
+        n = self.play(stop)
+        for pub in self.pubs.values():           # reliable samples reach late readers
+            pub.wait_for_all_acked(Duration(seconds=1.0))
+        self.get_logger().info(f"replayed {n} messages in {time.monotonic() - t:.2f} s"
+                               + (" (stopped)" if stop else ""))
+        return 0
+
     def close(self) -> None:
         self.raw = None
 
 
-def main(args: list[str] | None = None) -> int:
-    stop: list[bool] = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
-    try:
-        try:
-            node = Replay()
-        except BagError as exc:
-            print(f"replay: {exc}", file=sys.stderr)
-            return 2
-        except Exception as exc:            # parameter of the wrong type, ...
-            print(f"replay: {type(exc).__name__}: {exc}", file=sys.stderr)
-            return 2
-        node.wait_for_subscribers(stop)
-        t = time.monotonic()
-        n = node.play(stop)
-        time.sleep(0.2)                     # let reliable samples reach late readers
-        node.get_logger().info(f"replayed {n} messages in {time.monotonic() - t:.2f} s"
-                               + (" (stopped)" if stop else ""))
-        node.close()
-        node.destroy_node()
-        return 0
-    finally:
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args: list[str] | None = None, exit_process: bool = True) -> int:
+    return run(Replay, "replay", args, exit_process=exit_process)
 
 
 if __name__ == "__main__":

@@ -20,14 +20,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .topics import LOOP_TOPICS
+from ..config.topics import LOOP_TOPICS
 
 CONTROLLERS = ("dmpc", "compensator")
 
 
 def record_one(controller: str, duration_s: float, work: Path) -> Path:
     from ..analysis.log import read_log
-    from ..launcher import DEFAULT_CONFIG
+    from ..config.kinds import DEFAULT_CONFIG
 
     rec = work / controller
     cmd = [sys.executable, "-m", "dmpc_pitch.cli", "run", "--controller", controller, "--sim-time",

@@ -37,15 +37,15 @@ from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.storage_mcap import McapWriter, PendingChunk, write_string
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from ..config.schema import COMPRESSIONS, RecorderParams
 from .errors import BagError
 from .topics import HEADER_FIRST, TIME_FIRST
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-COMPRESSIONS = ("zstd", "lz4", "none")
 #: defaults (docs/recording.md): rosbag2's MCAP chunk is 768 KiB; a shorter period bounds
 #: the loss after a kill by time as well as by size
-CHUNK_BYTES = 768 * 1024
-CHUNK_PERIOD_S = 1.0
+CHUNK_BYTES = RecorderParams().chunk_bytes
+CHUNK_PERIOD_S = RecorderParams().chunk_period_s
 
 _MSG_HEAD = struct.Struct("<BQHIQQ")     # opcode, record length, channel, sequence, log, publish
 _TIME = struct.Struct("<iI")             # builtin_interfaces/Time: int32 sec, uint32 nanosec

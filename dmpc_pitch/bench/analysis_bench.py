@@ -37,11 +37,12 @@ CACHE = Path("out/bench")
 
 def make_recording(path: Path, duration_s: float) -> int:
     from ..bag.synth import write_sim_recording
+    from ..config.scenario import LoopParams, Scenario
+    from ..core.params import TimingParams
     from ..core.reference import ReferenceParams
     from ..sim.batch import simulate_batch
-    from ..sim.closed_loop import LoopParams, Scenario
 
-    sc = Scenario(loop=LoopParams(controller="dmpc", physics_dt_s=0.0025),
+    sc = Scenario(loop=LoopParams(controller="dmpc"), timing=TimingParams(physics_rate_hz=400.0),
                   reference=ReferenceParams(kind="square", amplitude_rad=0.1, period_s=20.0,
                                             duration_s=duration_s))
     t = time.perf_counter()

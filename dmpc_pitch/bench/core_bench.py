@@ -13,7 +13,7 @@ run at a time, each run's closed loop written as one linear discrete system:
 - at the physics step that loop is not time-invariant (the controller samples every
   Ts/physics_dt steps), so the plant chain is sampled at Ts with its input held
   (A^P, sum A^i B: exact) and closed with the controller's linear form at Ts
-  (DMPC: ``core.dmpc.linear_form``; compensator: its discrete filter);
+  (``core.linear_law``, the same for both laws);
 - ``control.forced_response`` then runs the Ts-rate loop over the reference.
 
 It has no fin limit, so it reproduces the batch exactly (to rounding) on runs where the
@@ -21,9 +21,9 @@ limit is never active; the report gives that difference and says how many runs
 saturate. When ``baseline_runs < runs`` the baseline is timed on the first
 ``baseline_runs`` runs and its time scaled to all runs (the report says so).
 
-Controller step: ``DMPC.step`` (the compiled kernel) against ``DMPC.step_reference``
-(the same law with numpy), and ``Compensator.step`` against the same law written with
-numpy matrices; best of several ``timeit`` repeats.
+Controller step: each law's ``step`` (the compiled kernel of its linear form) against
+the same linear form stepped with numpy matrices, and ``DMPC.step_reference`` (eq. (19)-
+(20) written with the design's matrices); best of several ``timeit`` repeats.
 """
 
 from __future__ import annotations
@@ -35,19 +35,16 @@ import timeit
 import control as ct
 import numpy as np
 
+from ..config.scenario import LoopParams, Scenario
 from ..core.actuator import Actuator
 from ..core.body_linear import body_state_space
-from ..core.compensator import rate_filter_discrete
-from ..core.controllers import CompensatorController, DMPCController
-from ..core.dmpc import linear_form
 from ..core.reference import Reference
 from ..core.sensor import RateSensor
 from ..sim.batch import FIELDS, simulate_batch
-from ..sim.closed_loop import LoopParams, Scenario, make_controller
 
 #: what a Monte Carlo study keeps (metrics of pitch, fin command, pitch rate)
 KEEP = ("pitch_rad", "rate_rad_s", "command_rad")
-AIM_BATCH_S = 10.0           # issue 2: 1000 runs of 50 s at 1 ms in under 10 s
+AIM_BATCH_S = 10.0           # aim: 1000 runs of 50 s at 1 ms in under 10 s
 AIM_RATIO = 20.0             # ... at least 20x faster than the baseline
 AIM_DMPC_STEP_US = 2.0       # ... and a DMPC step under 2 us
 SMALL_STEP_RAD = 0.01        # a step small enough that neither controller reaches the limit
@@ -77,27 +74,16 @@ class Baseline:
     OUT = ("pitch", "rate", "pitch_m", "rate_m", "u", "defl")
 
     def __init__(self, sc: Scenario, duration_s: float):
-        loop = sc.loop
         self.sc = sc
-        self.dt = loop.physics_dt_s
-        self.Ts = loop.Ts_s
-        self.P = int(round(loop.Ts_s / loop.physics_dt_s))
+        self.dt = sc.timing.dt_s
+        self.Ts = sc.Ts_s
+        self.P = sc.timing.steps_per_tick
         act, sens = Actuator(sc.actuator), RateSensor(sc.sensor)
-        self.act = ct.c2d(_ss(act.block.ss, "v", "defl"), self.dt, "zoh")
-        self.sens = ct.c2d(_ss(sens.block.ss, "rate", ["rate_m", "pitch_m"]), self.dt, "foh")
+        self.act = ct.c2d(_ss(act.state_space, "v", "defl"), self.dt, "zoh")
+        self.sens = ct.c2d(_ss(sens.state_space, "rate", ["rate_m", "pitch_m"]), self.dt, "foh")
         self.delay = _shift_register(int(round(sc.actuator.delay_s / self.dt)), self.dt)
-        ctrl = make_controller(sc)
-        if isinstance(ctrl, DMPCController):        # u = Kd (w - yp) + L z, z+ = M z + N u
-            L, M, N = linear_form(ctrl.design)
-            Kd = ctrl.design.Kd
-            self.ctrl = ct.ss(M + np.outer(N, L), np.outer(N, [Kd, -Kd]), L[None, :],
-                              [[Kd, -Kd]], self.Ts, inputs=["w", "pitch_m"], outputs="u")
-        elif isinstance(ctrl, CompensatorController):   # eq. (23) with the discrete Gf
-            A, B, C, D = rate_filter_discrete(ctrl.p)
-            Kp, Kr = ctrl.p.Kp, ctrl.p.Kr
-            self.ctrl = ct.ss(A, np.column_stack([np.zeros((2, 2)), B]), -Kr * C[None, :],
-                              [[Kp, -Kp, -Kr * D]], self.Ts,
-                              inputs=["w", "pitch_m", "rate_m"], outputs="u")
+        A, B, C, D = sc.law().form.state_space()    # the law's linear form (core.linear_law)
+        self.ctrl = ct.ss(A, B, C, D, self.Ts, inputs=["w", "pitch_m", "rate_m"], outputs="u")
         ref = Reference(sc.reference)
         n = int(round(duration_s / self.Ts)) + 1
         self.t_s = np.arange(n) * self.Ts
@@ -154,32 +140,33 @@ def _best_us(stmt, number: int, repeat: int) -> float:
     return min(times) / number * 1e6
 
 
-def _compensator_numpy(ctrl: CompensatorController):
-    """Eq. (23) with numpy matrices: the baseline for Compensator.step."""
-    A, B, C, D = rate_filter_discrete(ctrl.p)
-    Kp, Kr, lim = ctrl.p.Kp, ctrl.p.Kr, ctrl.limit_rad
-    x = np.zeros(2)
+def _numpy_step(law):
+    """The law's linear form stepped with numpy matrices: the baseline for ``law.step``."""
+    f, lim = law.form, law.limit_rad
+    z = np.asarray(law.state(), float)
 
     def step(t_ns, ref, theta, rate):
-        nonlocal x
-        yf = C @ x + D * rate
-        u = Kp * (ref - theta) - Kr * yf
-        x = A @ x + B * rate
-        return float(np.clip(u, -lim, lim))
+        nonlocal z
+        v = np.array([ref, theta, rate])
+        u = float(np.clip(f.L @ z + f.d @ v, -lim, lim))
+        z = f.M @ z + f.N * u + f.E @ v
+        return u
     return step
 
 
 def controller_step_costs(number: int = 20000, repeat: int = 7) -> dict:
     """Microseconds per call of each controller step and of its numpy baseline."""
     sc = Scenario()
-    dmpc = make_controller(sc.with_(loop=LoopParams(controller="dmpc")))
-    comp = make_controller(sc.with_(loop=LoopParams(controller="compensator")))
-    comp_np = _compensator_numpy(comp)
+    dmpc = sc.with_(loop=LoopParams(controller="dmpc")).law()
+    comp = sc.with_(loop=LoopParams(controller="compensator")).law()
+    comp_np = _numpy_step(comp)
+    dmpc_np = _numpy_step(dmpc)
     out = {}
-    out["dmpc_step_us"] = _best_us(lambda: dmpc.step(0, 0.1, 0.02), number, repeat)
-    dmpc.reset()
+    out["dmpc_step_us"] = _best_us(lambda: dmpc.step(0, 0.1, 0.02, 0.0), number, repeat)
+    dmpc.restart()
     out["dmpc_step_reference_us"] = _best_us(lambda: dmpc.step_reference(0.1, 0.02),
                                              max(number // 10, 1), repeat)
+    out["dmpc_numpy_us"] = _best_us(lambda: dmpc_np(0, 0.1, 0.02, 0.0), max(number // 10, 1), repeat)
     out["compensator_step_us"] = _best_us(lambda: comp.step(0, 0.1, 0.02, 0.01), number, repeat)
     out["compensator_numpy_us"] = _best_us(lambda: comp_np(0, 0.1, 0.02, 0.01),
                                            max(number // 10, 1), repeat)
@@ -205,7 +192,8 @@ def run_core_bench(runs: int = 1000, duration_s: float = 50.0, physics_dt_s: flo
                baseline_runs=baseline_runs, plant_steps=steps,
                blas_threads=os.environ.get("OPENBLAS_NUM_THREADS", "default"), controllers={})
     for kind in controllers:
-        sc = Scenario(loop=LoopParams(controller=kind, physics_dt_s=physics_dt_s))
+        sc = Scenario(loop=LoopParams(controller=kind),
+                      timing=Scenario().timing.replace(physics_rate_hz=1.0 / physics_dt_s))
         progress(f"[core] batch {kind}: {runs} runs x {duration_s:g} s at {physics_dt_s * 1e3:g} ms ...")
         t0, c0 = time.perf_counter(), time.process_time()
         batch = simulate_batch(sc, a, d, duration_s=duration_s, fields=KEEP)

@@ -54,9 +54,13 @@ class Processes:
         self.procs[name], self._logs[name] = p, log
         return p
 
-    def node(self, name: str, module: str, *ros_args: str, params: list = (), **kw):
-        """``python -m module --ros-args --params-file CONFIG [--params-file p ...] ros_args``."""
+    def node(self, name: str, kind: str, *ros_args: str, params: list = (), **kw):
+        """Node ``kind`` (config.kinds) as ``python -m <its module> --ros-args --params-file
+        CONFIG [--params-file p ...] ros_args``."""
+        from ..config.kinds import NODE_KINDS
+
         files = [a for f in (CONFIG, *params) for a in ("--params-file", str(f))]
+        module = NODE_KINDS[kind].module
         return self.start(name, [sys.executable, "-m", module, "--ros-args", *files, *ros_args], **kw)
 
     def alive(self, name: str) -> bool:

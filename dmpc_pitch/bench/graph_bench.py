@@ -40,8 +40,9 @@ AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, missed=0, cpu_pct=5.0)
 # --------------------------------------------------------------------------------------
 def fidelity(duration_s: float = 20.0) -> list[dict]:
     from ..analysis.metrics import step_metrics
-    from ..core.params import CompensatorParams
-    from ..sim.closed_loop import LoopParams, Scenario, simulate
+    from ..config.scenario import LoopParams, Scenario
+    from ..core.params import CompensatorParams, TimingParams
+    from ..sim.closed_loop import simulate
 
     rows = []
     for label in ("compensator", "compensator-zoh", "dmpc"):
@@ -49,7 +50,8 @@ def fidelity(duration_s: float = 20.0) -> list[dict]:
         comp = CompensatorParams(discretization="zoh") if label.endswith("zoh") else CompensatorParams()
         runs = {}
         for dt in (0.0005, 0.001, 0.0025, 0.005):
-            sc = Scenario(compensator=comp, loop=LoopParams(controller=controller, physics_dt_s=dt))
+            sc = Scenario(compensator=comp, loop=LoopParams(controller=controller),
+                          timing=TimingParams(physics_rate_hz=1.0 / dt))
             r = simulate(sc, duration_s=duration_s if controller == "compensator" else 50.0)
             runs[dt] = step_metrics(r.t_s, r.pitch_rad, 0.1)
         ref = runs[0.0005]
@@ -126,7 +128,7 @@ def _stats(stats_dir: Path) -> dict[str, dict]:
 
 
 def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, clock_every_step: bool = False):
-    from ..nodes.stats import from_json
+    from ..timing.stats import from_json
 
     tag = f"sim_{rate_hz:g}_{executor}{'_clockstep' if clock_every_step else ''}"
     stats_dir = work / tag / "stats"
@@ -147,16 +149,18 @@ def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, cloc
 
 
 def offline_speed(rate_hz: float, duration_s: float) -> float:
-    from ..sim.closed_loop import LoopParams, Scenario, simulate
+    from ..config.scenario import LoopParams, Scenario
+    from ..core.params import TimingParams
+    from ..sim.closed_loop import simulate
 
-    sc = Scenario(loop=LoopParams(controller="dmpc", physics_dt_s=1.0 / rate_hz))
+    sc = Scenario(loop=LoopParams(controller="dmpc"), timing=TimingParams(physics_rate_hz=rate_hz))
     t0 = time.perf_counter()
     simulate(sc, duration_s=duration_s)
     return duration_s / (time.perf_counter() - t0)
 
 
 def real_time(executor: str, duration_s: float, work: Path, controller: str = "dmpc") -> dict:
-    from ..nodes.stats import from_json
+    from ..timing.stats import from_json
 
     tag = f"rt_{executor}_{controller}"
     stats_dir = work / tag / "stats"

@@ -1,4 +1,4 @@
-"""Soak benchmark (issue 5): the whole loop for a long time, in lockstep and in real time.
+"""Soak benchmark: the whole loop for a long time, in lockstep and in real time.
 
     dmpc-pitch bench --only soak [--quick] [--duration SIM_S]
 
@@ -86,7 +86,7 @@ def soak(mode: str, seconds: float, folder: Path) -> dict:
     t0 = time.monotonic()
     try:
         for n in NODES:
-            procs.node(n, f"dmpc_pitch.nodes.{n}_node", "-p", f"use_sim_time:={'true' if sim else 'false'}",
+            procs.node(n, n, "-p", f"use_sim_time:={'true' if sim else 'false'}",
                        "-p", f"stats_path:={folder / (n + '.json')}", params=[params])
         next_print = 0.0
         t_run = None                       # the loop runs: the first command counted

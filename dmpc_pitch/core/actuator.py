@@ -3,7 +3,8 @@
     Ga(s) = delta_a / delta = w1^2 / (s^2 + 2 z1 w1 s + w1^2) * (tau_a1 s + 1)/(tau_a2 s + 1)
 
 The fin command delta is limited to +-limit_rad before it enters the actuator (the
-controller's output contract); the delay Td sits between the command and the actuator.
+controller's output contract; ``core.limits``: a non-finite command counts as 0 rad);
+the delay Td sits between the command and the actuator.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .delay import TransportDelay
+from .limits import clamp_fin
 from .lti import LTIBlock, StateSpace
 from .params import ActuatorParams
 
@@ -21,13 +23,6 @@ def actuator_tf(p: ActuatorParams):
     num = np.polymul([w * w], [p.tau_lead_s, 1.0])
     den = np.polymul([1.0, 2.0 * z * w, w * w], [p.tau_lag_s, 1.0])
     return num, den
-
-
-def saturate(value: float, limit: float) -> float:
-    """Clip to [-limit, limit]; a NaN becomes 0 (never let a non-finite out)."""
-    if value != value:  # NaN
-        return 0.0
-    return -limit if value < -limit else (limit if value > limit else value)
 
 
 class Actuator:
@@ -45,13 +40,13 @@ class Actuator:
         self.reset()
 
     def reset(self, t_ns: int = 0, deflection_rad: float = 0.0) -> None:
-        d = saturate(deflection_rad, self.p.limit_rad)
+        d = clamp_fin(deflection_rad, self.p.limit_rad)
         self.delay.reset(t_ns, d)
         self.block.reset(t_ns, d, steady=True)
 
     def command(self, t_ns: int, command_rad: float) -> float:
         """Record a fin command issued at ``t_ns``; returns the limited value."""
-        c = saturate(command_rad, self.p.limit_rad)
+        c = clamp_fin(command_rad, self.p.limit_rad)
         self.delay.push(t_ns, c)
         return c
 
@@ -61,3 +56,19 @@ class Actuator:
 
     def deflection_rad(self) -> float:
         return float(self.block.output()[0])
+
+    @property
+    def t_ns(self) -> int:
+        """Time [ns] up to which the deflection has been computed."""
+        return self.block.t_ns
+
+    def step_matrices(self, dt_ns: int):
+        """(P, G0, G1, C, D) of Ga's ZOH step of ``dt_ns`` (``LTIBlock.step_matrices``; one
+        output: C a row, D a number)."""
+        P, G0, G1, C, D = self.block.step_matrices(dt_ns)
+        return P, G0, G1, C[0], float(D[0])
+
+    @property
+    def state_space(self):
+        """The block's continuous state space (``core.lti.StateSpace``)."""
+        return self.block.ss

@@ -4,7 +4,7 @@
 
 Derivation from eq. (1)-(8) at u = u0, w = 0, alpha = 0, Q = 0, Theta = 0, dropping
 gravity and drag (they enter only through cos/sin(alpha) products that vanish to first
-order, PAPER_NOTES 5). With alpha = (w + Q lcp)/u0 and the coefficients
+order, docs/paper_gaps.md, gap 5). With alpha = (w + Q lcp)/u0 and the coefficients
 
     Za = q S CLalpha / (m u0),  Ma = q S l CMalpha / (Iy u0),
     Zd = ne q S CLdelta / m,    Md = ne q S CLdelta lc / Iy,
@@ -16,7 +16,7 @@ Q' = Ma w + Ma lcp Q + Md delta, whose transfer function Q/delta has
     ne b1 = Md = ne q S CLdelta lc / Iy,
     ne b0 = Za Md + Ma Zd = ne q^2 S^2 CLdelta (CLalpha lc + CMalpha l) / (m u0 Iy).
 
-The paper prints b1 with CLalpha and a1 with "+" (PAPER_NOTES 2, 6); both readings are
+The paper prints b1 with CLalpha and a1 with "+" (docs/paper_gaps.md, gaps 2, 6); both readings are
 selectable through RocketParams.b1_reading and RocketParams.a1_sign.
 """
 
@@ -119,3 +119,7 @@ class LinearBody:
     def output(self) -> tuple[float, float]:
         y = self.block.output()
         return float(y[0]), float(y[1])
+
+    def step_matrices(self, dt_ns: int):
+        """``LTIBlock.step_matrices`` of the block (the batch simulator)."""
+        return self.block.step_matrices(dt_ns)

@@ -15,7 +15,7 @@ z down, Q and Theta positive nose-up):
     FX = FXB + FXC (+ T),  FZ = FZB + FZC,  M = MB + MC                     eq. (8)
 
 Eq. (8) is printed "FZ = FYB + FZC"; there is no Y force in a longitudinal model, so it
-is read as FZB (PAPER_NOTES 6). CD and rho are not in the paper (PAPER_NOTES 1, 5):
+is read as FZB (docs/paper_gaps.md, gap 6). CD and rho are not in the paper (docs/paper_gaps.md, gaps 1, 5):
 they come from RocketParams.
 
 Trim (docs/nonlinear_model.md). At u = 75 m/s, w = alpha = Q = Theta = 0 the equations
@@ -58,7 +58,7 @@ class NonlinearBodyParams(Params):
                        "'trim': constant body-x thrust equal to the drag at the trim point, so u "
                        "stays near u_m_s; 'none': no thrust, the body decelerates",
                        choices=("trim", "none"))
-    alpha_q_sign: str = spec("+", "", "eq. (2), PAPER_NOTES 6",
+    alpha_q_sign: str = spec("+", "", "eq. (2), docs/paper_gaps.md, gap 6",
                              "sign of Q lcp in alpha = arctan((w +- Q lcp)/u): '+' as printed "
                              "(linearizes to a1_sign 'linearized'); '-' (linearizes to a1 as printed)",
                              choices=("+", "-"))

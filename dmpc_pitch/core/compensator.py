@@ -1,20 +1,24 @@
 """Classical compensator, eq. (23)-(24), discretized at Ts.
 
-    delta(s) = Kp (Theta_r(s) - Theta(s)) - Kr Gf(s) Omega_s(s)
-    Gf(s) = wf^2 / (s^2 + 2 zf wf s + wf^2)
+    delta(s) = Kp (Theta_r(s) - Theta(s)) - Kr Gf(s) Omega_s(s)                 eq. (23)
+    Gf(s) = wf^2 / (s^2 + 2 zf wf s + wf^2)                                     eq. (24)
 
 Eq. (24) prints w_s^2 in the denominator; with w_f^2 Gf has unit DC gain, which is the
-only reading that makes it a filter (PAPER_NOTES 6). Gf is discretized with
-scipy.signal.cont2discrete (method from CompensatorParams.discretization).
+only reading that makes it a filter (docs/paper_gaps.md, gap 6). Gf is discretized with
+scipy.signal.cont2discrete (method from CompensatorParams.discretization). Eq. (23) is
+written once, as the shared linear form (``linear_form``), which the law's step, the
+batch simulator and the margin analysis all use.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import scipy.signal
 
-from .actuator import saturate
-from .params import CompensatorParams
+from .linear_law import LinearForm, LinearLaw
+from .params import CompensatorParams, ParameterError
 
 
 def rate_filter_tf(p: CompensatorParams):
@@ -23,49 +27,42 @@ def rate_filter_tf(p: CompensatorParams):
     return np.array([w * w]), np.array([1.0, 2.0 * z * w, w * w])
 
 
-def rate_filter_discrete(p: CompensatorParams):
-    """Discrete (A, B, C, D) of Gf at Ts."""
+def rate_filter_discrete(p: CompensatorParams, Ts_s: float):
+    """Discrete (A, B, C, D) of Gf at ``Ts_s`` [s]."""
     A, B, C, D, _ = scipy.signal.cont2discrete(
-        scipy.signal.tf2ss(*rate_filter_tf(p)), p.Ts_s, method=p.discretization)
+        scipy.signal.tf2ss(*rate_filter_tf(p)), Ts_s, method=p.discretization)
     return A, B[:, 0], C[0], float(D[0, 0])
 
 
-class Compensator:
-    """``step(t_ns, theta_ref_rad, theta_rad, rate_rad_s) -> command_rad``, eq. (23)."""
+def linear_form(p: CompensatorParams, Ts_s: float) -> LinearForm:
+    """Eq. (23) with the discrete Gf as the shared form: z = the filter state,
+    u = Kp (w - yp) - Kr (Cf z + Df q),  z+ = Af z + Bf q."""
+    Af, Bf, Cf, Df = rate_filter_discrete(p, Ts_s)
+    E = np.zeros((Af.shape[0], 3))
+    E[:, 2] = Bf
+    return LinearForm(L=-p.Kr * Cf, d=np.array([p.Kp, -p.Kp, -p.Kr * Df]), M=Af,
+                      N=np.zeros(Af.shape[0]), E=E, Ts_s=float(Ts_s))
 
-    def __init__(self, p: CompensatorParams, limit_rad: float):
-        if not (limit_rad > 0.0 and np.isfinite(limit_rad)):
-            raise ValueError(f"limit_rad = {limit_rad!r}: expected a finite value > 0")
+
+class Compensator(LinearLaw):
+    """The compensator behind the common interface (``core.laws.ControlLaw``)."""
+
+    def __init__(self, p: CompensatorParams, Ts_s: float, limit_rad: float):
         self.p = p
-        self.limit_rad = float(limit_rad)
-        A, B, C, D = rate_filter_discrete(p)
-        (self._a11, self._a12), (self._a21, self._a22) = A.tolist()
-        self._b1, self._b2 = B.tolist()
-        self._c1, self._c2 = C.tolist()
-        self._d = D
-        self.reset()
+        super().__init__(linear_form(p, Ts_s), limit_rad)
 
     def set_gains(self, Kp: float, Kr: float) -> None:
         """Change Kp, Kr at run time; the filter state is kept (no bump from the filter)."""
         self.p = self.p.replace(Kp=Kp, Kr=Kr)
+        self._set_form(linear_form(self.p, self.Ts_s))
 
-    def reset(self, rate_rad_s: float = 0.0) -> None:
-        """Filter at rest for a constant rate input (unit DC gain: x = steady state)."""
-        A = np.array([[self._a11, self._a12], [self._a21, self._a22]])
-        B = np.array([self._b1, self._b2])
-        x = np.linalg.solve(np.eye(2) - A, B * rate_rad_s) if rate_rad_s else np.zeros(2)
-        self._x1, self._x2 = float(x[0]), float(x[1])
-        self.u_rad = 0.0
-        self.filtered_rate_rad_s = rate_rad_s
+    def retune(self, p: CompensatorParams) -> None:
+        """Take the run-time fields of ``p`` (Kp, Kr); any other change is refused."""
+        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
+                 and getattr(p, f.name) != getattr(self.p, f.name)]
+        if fixed:
+            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        self.set_gains(p.Kp, p.Kr)
 
-    def step(self, t_ns: int, theta_ref_rad: float, theta_rad: float, rate_rad_s: float) -> float:
-        x1, x2 = self._x1, self._x2
-        yf = self._c1 * x1 + self._c2 * x2 + self._d * rate_rad_s          # Gf Omega_s
-        u = self.p.Kp * (theta_ref_rad - theta_rad) - self.p.Kr * yf      # eq. (23)
-        if u != u:
-            raise ValueError("compensator input is not finite")
-        self._x1 = self._a11 * x1 + self._a12 * x2 + self._b1 * rate_rad_s
-        self._x2 = self._a21 * x1 + self._a22 * x2 + self._b2 * rate_rad_s
-        self.filtered_rate_rad_s = yf
-        self.u_rad = saturate(u, self.limit_rad)
-        return self.u_rad
+    def internals(self) -> dict:
+        return dict(filter_state=list(self._z))

@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 
 from .lti import StateSpace, discretize
+from .params import ParameterError
 
 
 class TransportDelay:
@@ -67,3 +68,15 @@ def split_delay_matrices(ss: StateSpace, Ts_s: float, delay_s: float):
         return Phi, np.zeros_like(Gam_full), Gam_full, m
     _, Gam_new, _ = discretize(ss, Ts_s - f, "zoh")
     return Phi, Gam_full - Gam_new, Gam_new, m
+
+
+def check_delay_grid(delay_s: float, physics_dt_s: float) -> None:
+    """The delayed command changes at t_k + Td: the physics step must land on those times.
+
+    Otherwise a ZOH step straddles a change and the delay is off by part of a step
+    (2 ms steps with Td = 15 ms visibly change the compensator's response).
+    """
+    ratio = delay_s / physics_dt_s
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ParameterError(f"physics step {physics_dt_s!r} s: expected a step that divides the "
+                             f"actuator delay_s = {delay_s!r} (e.g. 0.0025, 0.001, 0.0005)")

@@ -6,15 +6,17 @@ Design (``design_dmpc``), for a continuous model Gm(s) without its delay:
    Gmi(s) = K/s; a stable model is used whole (eq. (14)), with K = 0.
 2. Discretize Gmp with ZOH at Ts and realize it as (Am1, Bm1, Cm1); Gmi becomes
    xm2(k+1) = xm2(k) + Ts u(k), ym2 = K xm2 (Am2 = 1, Bm2 = Ts, Cm2 = K).
-3. Mean-level prediction over the coincidence horizon H, eq. (16):
+3. Mean-level prediction over the coincidence horizon H (eq. (16)-(18)); its input
+   gain, the unnumbered expression after eq. (18) used by eq. (20):
    g0 = Cm1 (Am1^H - I)(Am1 - I)^-1 Bm1 + H Cm2 Bm2.
 4. Control law eq. (20):  u(k) = Kd (w(k) - yp0(k)) + Kxm1 xm1(k), with
    Kd = (1 - ar^H) / g0 and Kxm1 = Cm1 (I - Am1^H) / g0.
 
-Run time (``DMPC.step``): the undelayed output is estimated by eq. (19),
-yp0(k) = yp(k) - ym_d(k) + ym(k), where ym_d is the model driven by the input delayed by
-the model delay (represented exactly, ``delay.split_delay_matrices``). The internal
-models are driven by the input actually applied, after the fin limit.
+Run time (``DMPC.step``: the shared linear form of ``core.linear_law``): the undelayed
+output is estimated by eq. (19), yp0(k) = yp(k) - ym_d(k) + ym(k), where ym_d is the model
+driven by the input delayed by the model delay (represented exactly,
+``delay.split_delay_matrices``). The internal models are driven by the input actually
+applied, after the fin limit.
 
 Only ym - ym_d enters the law, and for the integrating part that difference is K times
 the integral of u over the last delay window, so no integrator state is kept:
@@ -23,6 +25,7 @@ ym2 - ym2_d = K (Ts sum_{i=1..m} u(k-i) + f u(k-m-1)) for delay = m Ts + f.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,8 +33,9 @@ import scipy.signal
 
 from .decomposition import Decomposition, DecompositionError, decompose, integrator_count
 from .delay import split_delay_matrices
+from .linear_law import LinearForm, LinearLaw
 from .lti import StateSpace
-from .params import DMPCParams
+from .params import DMPCParams, ParameterError
 
 
 class DMPCDesignError(ValueError):
@@ -101,7 +105,7 @@ def _realize(num_d, den_d, realization: str):
 
 
 def dmpc_gains(Am1, Bm1, Cm1, K: float, Ts: float, H: int, ar: float):
-    """g0, Kd, Kxm1 of eq. (19)-(20) for a discrete proportional part and Gmi = K/s.
+    """g0 (after eq. (18)), Kd and Kxm1 (eq. (20)) for a discrete proportional part and Gmi = K/s.
 
     Raises DMPCDesignError when g0 = 0 (H below the model's relative order) or when
     Am1 - I is singular (the "proportional" part still integrates).
@@ -115,7 +119,7 @@ def dmpc_gains(Am1, Bm1, Cm1, K: float, Ts: float, H: int, ar: float):
     except np.linalg.LinAlgError as exc:
         raise DMPCDesignError("Am1 has an eigenvalue at 1: the proportional part still "
                               "integrates; decompose the model first (eq. (21))") from exc
-    g0 = float(Cm1 @ Km + H * K * Ts)                          # eq. (19), g0
+    g0 = float(Cm1 @ Km + H * K * Ts)                          # g0 (law after eq. (18))
     scale = float(np.linalg.norm(Cm1) * np.linalg.norm(Bm1) + abs(K) * Ts) * H
     if not np.isfinite(g0) or abs(g0) <= 1e-12 * max(scale, 1e-300):
         raise DMPCDesignError(f"g0 = {g0:.3g} is zero: H = {H} is below the relative order "
@@ -125,9 +129,10 @@ def dmpc_gains(Am1, Bm1, Cm1, K: float, Ts: float, H: int, ar: float):
     return g0, float(Kd), np.asarray(Kxm1)
 
 
-def design_dmpc(num, den, p: DMPCParams) -> DMPCDesign:
-    """DMPC gains for the continuous model num/den (no delay in it), eq. (14)-(22)."""
-    Ts, H, ar = p.Ts_s, p.H, p.ar
+def design_dmpc(num, den, p: DMPCParams, Ts_s: float) -> DMPCDesign:
+    """DMPC gains for the continuous model num/den (no delay in it) at the sampling time
+    ``Ts_s`` [s] (the loop's, ``TimingParams``), eq. (14)-(22)."""
+    Ts, H, ar = float(Ts_s), p.H, p.ar(Ts_s)
     k = integrator_count(den)
     if k == 1:
         dec = decompose(num, den)
@@ -151,11 +156,17 @@ def design_dmpc(num, den, p: DMPCParams) -> DMPCDesign:
                       delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts)
 
 
-def linear_form(d: DMPCDesign):
-    """The law as  u = Kd (w - yp) + L z,  z+ = M z + N u  (before/after the limit).
+def with_reference_pole(d: DMPCDesign, ar: float) -> DMPCDesign:
+    """The design with another reference pole ar: only Kd changes, eq. (20)."""
+    return dataclasses.replace(d, ar=float(ar), Kd=float((1.0 - ar ** d.H) / d.g0))
+
+
+def linear_form(d: DMPCDesign) -> LinearForm:
+    """Eq. (19)-(20) as the shared form  u = Kd (w - yp) + L z,  z+ = M z + N u.
 
     z = [xm1 (n), xd (n), u(k-1), ..., u(k-m-1)]: the undelayed and delayed model states
-    and the past applied inputs. Used by the fast kernel and by tests.
+    and the past applied inputs; yp0 = yp - ym_d + ym (eq. (19)) is folded into L, and
+    for the integrating part ym2 - ym2_d = K (Ts sum u(k-i) + f u(k-m-1)) (module doc).
     """
     n, m = d.n, d.delay_whole
     nh = m + 1
@@ -178,101 +189,43 @@ def linear_form(d: DMPCDesign):
     N[2 * n] = 1.0                                  # history shift: u(k) becomes u(k-1)
     for i in range(1, nh):
         M[2 * n + i, 2 * n + i - 1] = 1.0
-    return L, M, N
+    return LinearForm(L=L, d=np.array([d.Kd, -d.Kd, 0.0]), M=M, N=N, E=np.zeros((p, 3)), Ts_s=d.Ts_s)
 
 
-def _compile_kernel(Kd: float, L, M, N, limit: float):
-    """Straight-line float code of the linear form, zeros skipped.
+class DMPC(LinearLaw):
+    """The DMPC law, eq. (19)-(20), behind the common interface (``core.laws.ControlLaw``).
 
-    The law is a fixed linear map plus a clip; unrolling it once at design time into
-    plain float arithmetic makes a step cost about a microsecond in CPython instead of
-    several numpy calls. ``DMPC.step_reference`` is the numpy version tests compare to.
-    """
-    Kd, limit = float(Kd), float(limit)
-    L, N = [float(v) for v in L], [float(v) for v in N]
-    M = [[float(v) for v in row] for row in M]
-    p = len(L)
-    names = [f"z{i}" for i in range(p)]
-    lines = ["def kernel(z, w, yp):"]
-    if p:
-        lines.append(f"    {', '.join(names)}, = z")
-    terms = [f"{L[i]!r} * z{i}" for i in range(p) if L[i] != 0.0]
-    lines.append(f"    u = {Kd!r} * (w - yp)" + "".join(f" + {t}" for t in terms))
-    lines += [
-        "    if u != u:",
-        "        raise ValueError('DMPC input is not finite (w, yp)')",
-        f"    if u > {limit!r}:",
-        f"        u = {limit!r}",
-        f"    elif u < {-limit!r}:",
-        f"        u = {-limit!r}",
-    ]
-    for i in range(p):
-        terms = [f"{M[i][j]!r} * z{j}" for j in range(p) if M[i][j] != 0.0]
-        if N[i] != 0.0:
-            terms.append("u" if N[i] == 1.0 else f"{N[i]!r} * u")
-        lines.append(f"    z[{i}] = " + (" + ".join(terms) if terms else "0.0"))
-    lines.append("    return u")
-    scope: dict = {}
-    exec(compile("\n".join(lines), "<dmpc-kernel>", "exec"), scope)  # noqa: S102
-    return scope["kernel"]
-
-
-class DMPC:
-    """The DMPC law as a block: ``step(t_ns, w_rad, yp_rad) -> u_rad`` (eq. (19)-(20)).
-
-    ``limit_rad`` is the fin limit; the internal models see the limited input. The
-    time argument is accepted for the common block shape; the law is designed for a
-    fixed Ts and the caller is responsible for calling it once per sample.
+    ``limit_rad`` is the fin limit; the internal models see the limited (and, through
+    ``applied``, the actually applied) input. The rate input is not used. ``params``
+    (the tuning the design came from) is needed for run-time retuning of Tr.
     """
 
-    def __init__(self, design: DMPCDesign, limit_rad: float):
-        if not (limit_rad > 0.0 and np.isfinite(limit_rad)):
-            raise ValueError(f"limit_rad = {limit_rad!r}: expected a finite value > 0")
+    def __init__(self, design: DMPCDesign, limit_rad: float, params: DMPCParams | None = None):
         self.design = design
-        self.limit_rad = float(limit_rad)
-        self.L, self.M, self.N = linear_form(design)
-        self._kernel = _compile_kernel(design.Kd, self.L, self.M, self.N, self.limit_rad)
-        self.reset()
+        self.params = params
+        super().__init__(linear_form(design), limit_rad)
 
-    @property
-    def Ts_s(self) -> float:
-        return self.design.Ts_s
+    def set_reference_time(self, Tr_s: float) -> None:
+        """Run-time change of Tr: Kd is recomputed (eq. (20)), the models keep their state."""
+        if self.params is None:
+            raise ParameterError("Tr_s: this DMPC was given explicit gains (Kd is not designed "
+                                 "from Tr); restart it with new gains instead")
+        p = self.params.replace(Tr_s=Tr_s)
+        self.design = with_reference_pole(self.design, p.ar(self.design.Ts_s))
+        self.params = p
+        self._set_form(linear_form(self.design))
 
-    def reset(self, u_prev_rad: float = 0.0) -> None:
-        """Model states at the equilibrium of a constant past input ``u_prev_rad``.
-
-        The proportional models sit at their steady state for that input, the input
-        history holds it, so the first estimate of eq. (19) is consistent with it.
-        """
-        d = self.design
-        u0 = float(np.clip(u_prev_rad, -self.limit_rad, self.limit_rad))
-        n = d.n
-        z = np.zeros(self.L.size)
-        if u0 != 0.0:
-            z[:n] = np.linalg.solve(np.eye(n) - d.Am1, d.Bm1 * u0)
-            z[n:2 * n] = np.linalg.solve(np.eye(n) - d.Ad, (d.Bd_old + d.Bd_new) * u0)
-            z[2 * n:] = u0
-        self._z = [float(v) for v in z]
-        self.u_rad = u0
-
-    def step(self, t_ns: int, w_rad: float, yp_rad: float) -> float:
-        """One sample: reference w(k), measured pitch yp(k) -> limited command u(k)."""
-        u = self._kernel(self._z, w_rad, yp_rad)
-        self.u_rad = u
-        return u
-
-    def applied(self, u_rad: float) -> None:
-        """The input actually applied at the last step differed from the law's (a limit
-        downstream, or a held command): the models are made to have seen ``u_rad``.
-
-        The state update is z+ = M z + N u, linear in u, so the correction is
-        N (u_applied - u_law); the internal models are driven by the applied input.
-        """
-        u = float(np.clip(u_rad, -self.limit_rad, self.limit_rad))
-        du = u - self.u_rad
-        if du != 0.0:
-            self._z = [z + n * du for z, n in zip(self._z, self.N.tolist(), strict=True)]
-            self.u_rad = u
+    def retune(self, p: DMPCParams) -> None:
+        """Take the run-time fields of ``p`` (Tr_s); any other change is refused."""
+        cur = self.params
+        if cur is None:
+            raise ParameterError("DMPC tuning: this DMPC was given explicit gains; nothing to retune")
+        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
+                 and getattr(p, f.name) != getattr(cur, f.name)]
+        if fixed:
+            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        if p.Tr_s != cur.Tr_s:
+            self.set_reference_time(p.Tr_s)
 
     def step_reference(self, w_rad: float, yp_rad: float) -> float:
         """The same law written with the design's matrices (slow; for tests)."""

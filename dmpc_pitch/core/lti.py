@@ -125,6 +125,12 @@ class LTIBlock:
             self._cache[dt_ns] = mats
         return mats
 
+    def step_matrices(self, dt_ns: int):
+        """(Phi, G0, G1, C, D) of a step of ``dt_ns``: x+ = Phi x + G0 u0 + G1 u1, y = C x + D u
+        (D as a column of the outputs; the batch simulator lifts these over a tick)."""
+        Phi, G0, G1 = self.matrices(dt_ns)
+        return Phi, G0, G1, self.ss.C, self.ss.D[:, 0]
+
     def step(self, t_ns: int, u: float) -> np.ndarray:
         dt_ns = int(t_ns) - self.t_ns
         if dt_ns < 0:

@@ -25,15 +25,16 @@ class ParameterError(ValueError):
 
 def spec(default, unit: str, source: str, doc: str, lo=None, hi=None,
          lo_open: bool = False, hi_open: bool = False, choices: tuple = (),
-         runtime: bool = False):
+         runtime: bool = False, items: type = float):
     """A dataclass field carrying its description.
 
     ``lo``/``hi`` bound the value (open bounds exclude the end point); ``choices``
     lists the allowed strings of an enumerated field; ``runtime`` marks a field that a
-    running node may change (see docs/parameters.md for what happens to the state).
+    running node may change (see docs/parameters.md for what happens to the state);
+    ``items`` is the element type of a list field (a tuple default): float or str.
     """
     meta = dict(unit=unit, source=source, doc=doc, lo=lo, hi=hi, lo_open=lo_open,
-                hi_open=hi_open, choices=tuple(choices), runtime=runtime)
+                hi_open=hi_open, choices=tuple(choices), runtime=runtime, items=items)
     return field(default=default, metadata=meta)
 
 
@@ -43,6 +44,8 @@ def range_text(f: dataclasses.Field) -> str:
     if m["choices"]:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     if isinstance(f.default, tuple):
+        if m.get("items", float) is str:
+            return "a list of strings"
         return "a list of numbers, each in " + range_text_bounds(m)
     if isinstance(f.default, bool):
         return "true or false"
@@ -82,6 +85,10 @@ def check_value(owner: str, f: dataclasses.Field, value: Any) -> Any:
     if isinstance(default, tuple):
         if not isinstance(value, (list, tuple)):
             raise ParameterError(f"{name} = {value!r}: expected {expected}")
+        if m.get("items", float) is str:
+            if not all(isinstance(v, str) for v in value):
+                raise ParameterError(f"{name} = {list(value)!r}: expected {expected}")
+            return tuple(value)
         items = []
         for v in value:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -178,19 +185,19 @@ class RocketParams(Params):
     lc_m: float = spec(-0.8285, "m", "eq. (7)", "control-force arm lc (negative: behind cg)")
     lcp_m: float = spec(-0.0921, "m", "eq. (2), (5)", "centre-of-pressure arm lcp")
     u_m_s: float = spec(75.0, "m/s", "Sec. 2 trim", "airspeed at the trim point", lo=0.0, lo_open=True)
-    rho_kg_m3: float = spec(1.225, "kg/m^3", "not in paper (PAPER_NOTES 1)",
+    rho_kg_m3: float = spec(1.225, "kg/m^3", "not in paper (docs/paper_gaps.md, gap 1)",
                             "air density; ISA sea level", lo=0.0, lo_open=True, hi=2.0)
-    CD: float = spec(0.3, "1", "not in paper (PAPER_NOTES 5)",
+    CD: float = spec(0.3, "1", "not in paper (docs/paper_gaps.md, gap 5)",
                      "drag coefficient (nonlinear plant only)", lo=0.0)
     g_m_s2: float = spec(9.80665, "m/s^2", "eq. (1)", "gravity (nonlinear plant only)", lo=0.0)
     CLalpha_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLalpha (0.6..1.4 in paper)",
                                  lo=0.0, lo_open=True, hi=10.0)
     CLdelta_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLdelta (0.6..1.4 in paper)",
                                  lo=0.0, lo_open=True, hi=10.0)
-    b1_reading: str = spec("CLdelta", "", "eq. (10), PAPER_NOTES 2",
+    b1_reading: str = spec("CLdelta", "", "eq. (10), docs/paper_gaps.md, gap 2",
                            "coefficient in b1: 'CLdelta' (linearization) or 'CLalpha' (as printed)",
                            choices=("CLdelta", "CLalpha"))
-    a1_sign: str = spec("printed", "", "eq. (10), PAPER_NOTES 6",
+    a1_sign: str = spec("printed", "", "eq. (10), docs/paper_gaps.md, gap 6",
                         "sign of a1's second term: 'printed' (+) or 'linearized' (-)",
                         choices=("printed", "linearized"))
 
@@ -238,7 +245,7 @@ class ActuatorParams(Params):
 
 @dataclass(frozen=True)
 class SensorParams(Params):
-    """Rate sensor Gs(s), eq. (11); pitch is its rate integrated (PAPER_NOTES 8)."""
+    """Rate sensor Gs(s), eq. (11); pitch is its rate integrated (docs/paper_gaps.md, gap 8)."""
 
     omega_rad_s: float = spec(54.0 * PI, "rad/s", "eq. (11)", "sensor natural frequency w2",
                               lo=0.0, lo_open=True)
@@ -251,39 +258,85 @@ class SensorParams(Params):
 # --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DMPCParams(Params):
-    """DMPC tuning (Sec. 3.1): coincidence horizon, reference-model time, sampling."""
+    """DMPC tuning (Sec. 3.1): coincidence horizon, reference-model time, model readings.
 
-    Ts_s: float = spec(0.01, "s", "Sec. 3.1", "sampling time Ts", lo=0.0, lo_open=True, hi=1.0)
+    The sampling time is the loop's (``TimingParams``), given to the design.
+    """
+
     H: int = spec(5, "samples", "eq. (14)", "coincidence horizon H", lo=1, hi=10000)
     Tr_s: float = spec(7.0, "s", "Sec. 3.1", "reference-model time Tr", lo=0.0, lo_open=True,
                        runtime=True)
-    ar_reading: str = spec("exp(-Ts/Tr)", "", "eq. (17), PAPER_NOTES 3",
+    ar_reading: str = spec("exp(-Ts/Tr)", "", "eq. (17), docs/paper_gaps.md, gap 3",
                            "how Tr gives the reference pole ar",
                            choices=("exp(-Ts/Tr)", "exp(-3Ts/Tr)"))
     model_delay_s: float = spec(0.015, "s", "eq. (19)", "delay of the internal delayed model",
                                 lo=0.0, hi=1.0)
-    realization: str = spec("companion", "", "PAPER_NOTES 4",
+    realization: str = spec("companion", "", "docs/paper_gaps.md, gap 4",
                             "state-space form of Gmp(z): 'companion' (MATLAB tf2ss) or 'observable'",
                             choices=("companion", "observable"))
 
-    @property
-    def ar(self) -> float:
-        """Reference-model pole ar from Tr (PAPER_NOTES 3)."""
+    def ar(self, Ts_s: float) -> float:
+        """Reference-model pole ar from Tr at the sampling time Ts (docs/paper_gaps.md, gap 3)."""
         k = 1.0 if self.ar_reading == "exp(-Ts/Tr)" else 3.0
-        return math.exp(-k * self.Ts_s / self.Tr_s)
+        return math.exp(-k * Ts_s / self.Tr_s)
 
 
 @dataclass(frozen=True)
 class CompensatorParams(Params):
-    """Classical compensator eq. (23)-(24)."""
+    """Classical compensator eq. (23)-(24) (discretized at the loop's Ts, ``TimingParams``)."""
 
     Kp: float = spec(-2.2383, "rad/rad", "eq. (23)", "pitch error gain Kp", runtime=True)
     Kr: float = spec(-0.7967, "rad/(rad/s)", "eq. (23)", "rate feedback gain Kr", runtime=True)
     omega_f_rad_s: float = spec(20.0 * PI, "rad/s", "eq. (24)", "rate filter frequency wf",
                                 lo=0.0, lo_open=True)
     zeta_f: float = spec(0.8, "1", "eq. (24)", "rate filter damping zf", lo=0.0, lo_open=True)
-    Ts_s: float = spec(0.01, "s", "Sec. 3.1", "sampling time Ts", lo=0.0, lo_open=True, hi=1.0)
     discretization: str = spec("tustin", "", "eq. (24) at Ts",
                                "c2d method of Gf (scipy cont2discrete); tustin keeps the "
                                "continuous filter's phase, zoh adds half a sample of lag",
                                choices=("zoh", "tustin", "foh"))
+
+
+# --------------------------------------------------------------------------------------
+# Timing: the sample time and the physics step (one owner for both)
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TimingParams(Params):
+    """The loop's rates. Ts = 1 / rate_hz is the controllers' sampling time everywhere
+    (design, law, offline simulator, node graph); the physics step exchanges the
+    actuator -> body -> sensor signals (offline and in the graph)."""
+
+    rate_hz: float = spec(100.0, "Hz", "Sec. 3.1 (Ts = 10 ms)",
+                          "control-law rate; Ts = 1/rate_hz", lo=0.0, lo_open=True, hi=10000.0)
+    physics_rate_hz: float = spec(400.0, "Hz", "docs/architecture.md",
+                                  "actuator -> plant -> sensor exchange rate; its step must divide "
+                                  "Ts and the actuator delay", lo=0.0, lo_open=True, hi=100000.0)
+
+    def _check_relations(self) -> None:
+        for name in ("rate_hz", "physics_rate_hz"):
+            period_ns = 1e9 / getattr(self, name)
+            if abs(period_ns - round(period_ns)) > 1e-3 or round(period_ns) < 1:
+                raise ParameterError(f"TimingParams.{name} = {getattr(self, name)!r}: expected a rate "
+                                     "whose period is a whole number of nanoseconds")
+        if self.Ts_ns % self.dt_ns:
+            raise ParameterError(f"TimingParams.physics_rate_hz = {self.physics_rate_hz!r}: expected a "
+                                 f"multiple of rate_hz = {self.rate_hz!r} (the step must divide Ts)")
+
+    @property
+    def Ts_ns(self) -> int:
+        return int(round(1e9 / self.rate_hz))
+
+    @property
+    def Ts_s(self) -> float:
+        return self.Ts_ns * 1e-9
+
+    @property
+    def dt_ns(self) -> int:
+        return int(round(1e9 / self.physics_rate_hz))
+
+    @property
+    def dt_s(self) -> float:
+        return self.dt_ns * 1e-9
+
+    @property
+    def steps_per_tick(self) -> int:
+        return self.Ts_ns // self.dt_ns

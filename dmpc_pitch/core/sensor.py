@@ -1,4 +1,4 @@
-"""Rate sensor Gs(s), eq. (11), with the pitch it integrates (PAPER_NOTES 8).
+"""Rate sensor Gs(s), eq. (11), with the pitch it integrates (docs/paper_gaps.md, gap 8).
 
     Gs(s) = Omega_s / Omega = w2^2 / (s^2 + 2 z2 w2 s + w2^2) * (-tau s + 1)/(tau s + 1)
 
@@ -48,3 +48,12 @@ class RateSensor:
     def output(self) -> tuple[float, float]:
         y = self.block.output()
         return float(y[0]), float(y[1])
+
+    def step_matrices(self, dt_ns: int):
+        """``LTIBlock.step_matrices`` of the block (the batch simulator)."""
+        return self.block.step_matrices(dt_ns)
+
+    @property
+    def state_space(self):
+        """The block's continuous state space (``core.lti.StateSpace``)."""
+        return self.block.ss

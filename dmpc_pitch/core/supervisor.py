@@ -8,7 +8,7 @@
   ``watchdog_periods`` periods -> the command is ``safe_command_rad`` and the state is
   FAILSAFE (counted as a trip).
 - Recovery: the first valid sample after a safe command re-initialises the law (DMPC:
-  models at the equilibrium of the last applied command, ``DMPC.reset(u_prev_rad)``;
+  models at the equilibrium of the last applied command, ``law.restart(u, pitch, rate)``;
   compensator: filter at rest for the measured rate) and the command then moves from the
   last published value at most ``recovery_slew_rad_s`` per second of stamp time until it
   meets the law's command ("no jump": |u(k) - u(k-1)| <= recovery_slew_rad_s * dt_k on
@@ -24,8 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .compensator import Compensator
-from .dmpc import DMPC
+from .limits import check_limit, clamp_fin
 from .params import ParameterError, Params, spec
 from .telemetry import ImuSample, TelemetryFilter, TelemetryParams, TelemetrySample, Verdict
 
@@ -38,24 +37,24 @@ LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
 class SupervisorParams(Params):
     """Reference envelope, watchdog, safe value, recovery slew, health thresholds."""
 
-    ref_min_rad: float = spec(-0.5, "rad", "issue 5", "lowest reference accepted (clamped)",
+    ref_min_rad: float = spec(-0.5, "rad", "docs/telemetry.md", "lowest reference accepted (clamped)",
                               lo=-1.5, hi=1.5)
-    ref_max_rad: float = spec(0.5, "rad", "issue 5", "highest reference accepted (clamped)",
+    ref_max_rad: float = spec(0.5, "rad", "docs/telemetry.md", "highest reference accepted (clamped)",
                               lo=-1.5, hi=1.5)
-    ref_rate_max_rad_s: float = spec(20.0, "rad/s", "issue 5", "reference rate limit (the default "
+    ref_rate_max_rad_s: float = spec(20.0, "rad/s", "docs/telemetry.md", "reference rate limit (the default "
                                      "lets a 0.1 rad step through in one 10 ms sample)",
                                      lo=0.0, lo_open=True)
-    watchdog_periods: int = spec(10, "periods", "issue 5", "no valid telemetry for more than this "
+    watchdog_periods: int = spec(10, "periods", "docs/telemetry.md", "no valid telemetry for more than this "
                                  "many periods -> safe fin command", lo=1, hi=100000)
-    startup_timeout_s: float = spec(1.0, "s", "issue 5", "before the first valid sample: wait this "
+    startup_timeout_s: float = spec(1.0, "s", "docs/telemetry.md", "before the first valid sample: wait this "
                                     "long (discovery) before giving the safe command", lo=0.0)
-    safe_command_rad: float = spec(0.0, "rad", "issue 5", "fin command in failsafe (within the "
+    safe_command_rad: float = spec(0.0, "rad", "docs/telemetry.md", "fin command in failsafe (within the "
                                    "fin limit)", lo=-1.0, hi=1.0)
-    recovery_slew_rad_s: float = spec(0.5, "rad/s", "issue 5", "command rate limit from the safe "
+    recovery_slew_rad_s: float = spec(0.5, "rad/s", "docs/telemetry.md", "command rate limit from the safe "
                                       "value back to the law's command", lo=0.0, lo_open=True)
-    saturation_warn_s: float = spec(5.0, "s", "issue 5", "continuous time at the fin limit that "
+    saturation_warn_s: float = spec(5.0, "s", "docs/telemetry.md", "continuous time at the fin limit that "
                                     "makes the health WARN", lo=0.0, lo_open=True)
-    diagnostics_period_s: float = spec(1.0, "s", "issue 5", "period of the /diagnostics report "
+    diagnostics_period_s: float = spec(1.0, "s", "docs/telemetry.md", "period of the /diagnostics report "
                                        "(0: none)", lo=0.0)
 
     def _check_relations(self) -> None:
@@ -77,18 +76,11 @@ class Health:
         return LEVEL_NAMES[self.level]
 
 
-def clamp_command(u: float, limit_rad: float, safe_rad: float) -> float:
-    """The final clamp: finite and within +-limit_rad, a non-finite value gives the safe one."""
-    if not math.isfinite(u):
-        return safe_rad
-    return -limit_rad if u < -limit_rad else (limit_rad if u > limit_rad else float(u))
-
-
 class Supervisor:
     """Telemetry validation, reference limits, watchdog and recovery around one law.
 
-    ``law`` has ``control(t_ns, ref_rad, pitch_rad, rate_rad_s) -> command_rad``
-    (core.controllers). The node calls ``on_imu`` / ``on_pitch`` / ``set_reference`` per
+    ``law`` is a ``core.laws.ControlLaw``; the supervisor never asks which one. The node
+    calls ``on_imu`` / ``on_pitch`` / ``set_reference`` per
     message and ``on_timer`` per period; times are the node's clock [ns] except the
     sample stamps, which give every time step.
     """
@@ -96,8 +88,10 @@ class Supervisor:
     def __init__(self, law, limit_rad: float, Ts_s: float, p: SupervisorParams | None = None,
                  telemetry: TelemetryParams | None = None):
         self.p = p or SupervisorParams()
-        if not (limit_rad > 0.0 and math.isfinite(limit_rad)):
-            raise ParameterError(f"limit_rad = {limit_rad!r}: expected a finite value > 0")
+        try:
+            check_limit(limit_rad)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
         if abs(self.p.safe_command_rad) > limit_rad:
             raise ParameterError(f"SupervisorParams.safe_command_rad = {self.p.safe_command_rad!r}: "
                                  f"expected a value within the fin limit +-{limit_rad!r} rad")
@@ -139,7 +133,7 @@ class Supervisor:
         """Start from a fin position another controller left (a restart): the first
         commands slew from it and the law starts at its equilibrium, as after a trip."""
         if self.u_rad is None and math.isfinite(applied_rad):
-            self.u_rad = clamp_command(applied_rad, self.limit_rad, self.p.safe_command_rad)
+            self.u_rad = clamp_fin(applied_rad, self.limit_rad, self.p.safe_command_rad)
             self._safe_given = True
 
     def on_imu(self, sample: ImuSample, arrival_ns: int) -> float:
@@ -182,13 +176,8 @@ class Supervisor:
     # -- the law ---------------------------------------------------------------------------
     def _reinit(self, s: TelemetrySample) -> None:
         """Re-initialise the law at the last applied command (bumpless restart)."""
-        law, u = self.law, (self.u_rad if self.u_rad is not None else self.p.safe_command_rad)
-        if isinstance(law, DMPC):
-            law.reset(u_prev_rad=u)
-        elif isinstance(law, Compensator):
-            law.reset(rate_rad_s=s.rate_rad_s)
-        else:
-            law.reset()
+        u = self.u_rad if self.u_rad is not None else self.p.safe_command_rad
+        self.law.restart(u, s.pitch_rad, s.rate_rad_s)
         self._ref = None
         self.counts["recoveries"] += 1
 
@@ -211,15 +200,10 @@ class Supervisor:
 
     def _law(self, t_ns: int, w: float, s: TelemetrySample) -> float | None:
         try:
-            u = float(self.law.control(t_ns, w, s.pitch_rad, s.rate_rad_s))
+            u = float(self.law.step(t_ns, w, s.pitch_rad, s.rate_rad_s))
         except (ValueError, ArithmeticError):
             u = math.nan
         return u if math.isfinite(u) else None
-
-    def _applied(self, u: float) -> None:
-        note = getattr(self.law, "applied", None)
-        if note is not None:
-            note(u)
 
     def _control(self, s: TelemetrySample, arrival_ns: int) -> float:
         self._last_valid_ns = arrival_ns
@@ -236,7 +220,7 @@ class Supervisor:
             missed = min(round(s.dt_ns / self.Ts_ns) - 1, self.p.watchdog_periods)
             for _ in range(max(missed, 0)):                        # held command on missed samples
                 self._law(self._prev.t_ns, w, self._prev)
-                self._applied(self.u_rad)
+                self.law.applied(self.u_rad)
                 self.counts["catchup_steps"] += 1
         self._prev = s
         u_law = self._law(s.t_ns, w, s)
@@ -253,13 +237,13 @@ class Supervisor:
                 self.state = RUNNING
             else:
                 u = prev + math.copysign(step, u_law - prev)
-        u = clamp_command(u, self.limit_rad, self.p.safe_command_rad)
+        u = clamp_fin(u, self.limit_rad, self.p.safe_command_rad)
         if u != u_law:
-            self._applied(u)
+            self.law.applied(u)
         return self._give(u, s)
 
     def _give(self, u: float, s: TelemetrySample) -> float:
-        u = clamp_command(u, self.limit_rad, self.p.safe_command_rad)
+        u = clamp_fin(u, self.limit_rad, self.p.safe_command_rad)
         dt_ns = s.dt_ns if s.dt_ns is not None else self.Ts_ns
         if abs(u) >= self.limit_rad * (1.0 - 1e-12):
             self.saturation_time_ns += dt_ns

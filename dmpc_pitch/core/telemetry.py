@@ -56,28 +56,31 @@ class TelemetryParams(Params):
                            "Theta = sign * angle about the axis, Q = sign * angular_velocity.<axis> "
                            "('-y': REP-103 +y is nose-down, the paper's Theta nose-up; '+y' for FRD)",
                            choices=MAPPINGS)
-    pitch_source: str = spec("imu", "", "issue 5", "'imu': orientation, or the integrated rate where "
+    pitch_source: str = spec("imu", "", "docs/telemetry.md",
+                             "'imu': orientation, or the integrated rate where "
                              "it is absent; 'integrate': always the integrated rate; 'topic': a "
                              "separate Float64 pitch topic", choices=("imu", "integrate", "topic"))
-    initial_pitch_rad: float = spec(0.0, "rad", "issue 5", "start value of the integrated pitch",
+    initial_pitch_rad: float = spec(0.0, "rad", "docs/telemetry.md", "start value of the integrated pitch",
                                     lo=-1.5, hi=1.5)
     expected_frame_id: str = spec("", "", "Imu.msg header", "required header.frame_id ('' accepts any)")
-    max_rate_rad_s: float = spec(10.0, "rad/s", "issue 5", "absurd angular rate on any axis",
+    max_rate_rad_s: float = spec(10.0, "rad/s", "docs/telemetry.md", "absurd angular rate on any axis",
                                  lo=0.0, lo_open=True)
-    max_pitch_rad: float = spec(1.5, "rad", "issue 5", "absurd pitch magnitude", lo=0.0, lo_open=True,
+    max_pitch_rad: float = spec(1.5, "rad", "docs/telemetry.md", "absurd pitch magnitude", lo=0.0,
+                                lo_open=True,
                                 hi=math.pi)
     quaternion_norm_tol: float = spec(0.01, "1", "Imu.msg", "allowed | |q| - 1 | (q is normalized)",
                                       lo=0.0, lo_open=True, hi=0.5)
-    max_stamp_jump_s: float = spec(0.1, "s", "issue 5", "how far a stamp may run ahead of the "
+    max_stamp_jump_s: float = spec(0.1, "s", "docs/telemetry.md", "how far a stamp may run ahead of the "
                                    "arrival clock: its latency (arrival - stamp) may be this much "
                                    "below the smallest latency of the accepted samples",
                                    lo=0.0, lo_open=True)
-    max_stamp_age_s: float = spec(0.0, "s", "issue 5", "allowed |arrival - stamp| (0: rule off, for "
+    max_stamp_age_s: float = spec(0.0, "s", "docs/telemetry.md",
+                                  "allowed |arrival - stamp| (0: rule off, for "
                                   "sources whose clock differs from the node's)", lo=0.0)
-    stamp_resync_count: int = spec(5, "samples", "issue 5", "consecutive self-consistent samples "
+    stamp_resync_count: int = spec(5, "samples", "docs/telemetry.md", "consecutive self-consistent samples "
                                    "refused only for their stamps after which their time base is "
                                    "accepted (a restarted source)", lo=1, hi=100000)
-    pitch_topic_timeout_s: float = spec(0.1, "s", "issue 5", "maximum age of the Float64 pitch "
+    pitch_topic_timeout_s: float = spec(0.1, "s", "docs/telemetry.md", "maximum age of the Float64 pitch "
                                         "(pitch_source 'topic')", lo=0.0, lo_open=True)
 
     @property

@@ -23,42 +23,37 @@ from std_msgs.msg import Float64
 
 from ..core.actuator import Actuator
 from ..core.params import ActuatorParams
+from ..timing.lockstep import ActuatorGate
+from ..timing.realtime import CommandAttribution
 from .base import GraphNode, run
 
 
 class ActuatorNode(GraphNode):
-    def __init__(self):
-        super().__init__("actuator")
+    def __init__(self, args: list[str]):
+        super().__init__("actuator", args)
         p = self.config[ActuatorParams]
         self.act = Actuator(p)
-        self.delay_ns = int(round(p.delay_s * 1e9))
-        self.Ts_ns, self.dt_ns = self.graph.Ts_ns, self.graph.dt_ns
+        delay_ns = int(round(p.delay_s * 1e9))
+        self.Ts_ns, self.dt_ns = self.timing.Ts_ns, self.timing.dt_ns
         self.pub = self.loop_publisher(Float64, "deflection")
         self.msg = Float64()
         self.sub = self.loop_subscription(Float64, "command", self.on_command)
-        self.n_commands = 0
         self.get_logger().info(f"actuator: Td = {p.delay_s * 1e3:g} ms, limit = {p.limit_rad:g} rad, "
-                               f"{self.graph.physics_rate_hz:g} Hz, "
+                               f"{self.timing.physics_rate_hz:g} Hz, "
                                f"{'sim-time' if self.sim else 'real time'}")
         if self.sim:
-            self.next_i = 1                    # index of the next deflection to publish
+            self.gate = ActuatorGate(self.Ts_ns, self.dt_ns, delay_ns)
             self.publish_allowed()
         else:
             self.started = False
-            self.last_cmd_ns = None
+            self.attribution = CommandAttribution(self.Ts_ns, self.dt_ns, delay_ns)
             self.timer = self.aligned_timer(self.dt_ns, self.on_timer)
 
     # -- sim-time ------------------------------------------------------------------------
-    def allowed(self, t_ns: int) -> bool:
-        """delta_a(t) depends on the commands with t_k <= t - Td (and t_k < t): all in?"""
-        t_next_cmd = self.n_commands * self.Ts_ns
-        return t_ns - self.delay_ns < t_next_cmd or (self.delay_ns == 0 and t_ns <= t_next_cmd)
-
     def publish_allowed(self) -> None:
-        while self.allowed(self.next_i * self.dt_ns):
-            self.msg.data = self.act.step(self.next_i * self.dt_ns)
+        for t in self.gate.due():
+            self.msg.data = self.act.step(t)
             self.pub.publish(self.msg)
-            self.next_i += 1
 
     # -- real time -----------------------------------------------------------------------
     def on_timer(self) -> None:
@@ -68,32 +63,25 @@ class ActuatorNode(GraphNode):
             self.started = True
             self.act.reset(t)
         target = t + self.dt_ns
-        if target <= self.act.block.t_ns:
+        if target <= self.act.t_ns:
             return
-        if target - self.act.block.t_ns > self.dt_ns:
-            self.stats.count("late_steps", (target - self.act.block.t_ns) // self.dt_ns - 1)
+        if target - self.act.t_ns > self.dt_ns:
+            self.stats.count("late_steps", (target - self.act.t_ns) // self.dt_ns - 1)
         self.msg.data = self.act.step(target)
         self.pub.publish(self.msg)
 
     # -- both ----------------------------------------------------------------------------
     def on_command(self, msg: Float64) -> None:
         if self.sim:
-            self.act.command(self.n_commands * self.Ts_ns, msg.data)
-            self.n_commands += 1
+            self.act.command(self.gate.command_time(), msg.data)
             self.publish_allowed()
             return
         arrival = self.now_ns()
-        t_k = (arrival // self.Ts_ns) * self.Ts_ns
-        if self.last_cmd_ns is not None and t_k < self.last_cmd_ns:
-            t_k = self.last_cmd_ns
-        self.last_cmd_ns = t_k
+        t_k = self.attribution.tick_of(arrival)
         self.act.command(t_k, msg.data)
-        self.n_commands += 1
         self.stats.sample("command_latency").record(arrival - t_k)
-        due = t_k + self.delay_ns                     # when Ga should see it
-        computed = self.act.block.t_ns                # latest delta_a already computed
-        applied = due if due > computed or not self.started else computed + self.dt_ns
-        if applied != due:
+        applied, late = self.attribution.applied_at(t_k, self.act.t_ns, self.started)
+        if late:
             self.stats.count("late_commands")
         self.stats.sample("loop_delay").record(applied - t_k)
 

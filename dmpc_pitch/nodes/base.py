@@ -1,44 +1,36 @@
-"""What every node of the graph shares: parameters, mode, QoS, aligned timers, the run loop.
+"""What every node shares: parameters from the specs, the loop's QoS and timers, the run loop.
 
 Modes (docs/architecture.md, "One controller tick"):
 - sim-time (``use_sim_time:=true``): deterministic lockstep. Float64 samples carry no
-  stamp, so a sample is identified by its place in the stream: the i-th message of a
-  physics-rate topic is for t_i = i dt, the k-th reference for t_k = k Ts, the k-th fin
-  command for the Imu stamped t_k. Loop topics are reliable and transient-local (a node
-  that starts late gets what it missed), so no message is lost and none is guessed.
+  stamp, so a sample is identified by its place in the stream (``timing.lockstep``).
+  Loop topics are reliable and transient-local (a node that starts late gets what it
+  missed), so no message is lost and none is guessed.
 - real time: wall-clock timers aligned to multiples of their period (so every node's
-  grid is the same), a sample's time is its grid time.
+  grid is the same), a sample's time is its grid time (``timing.realtime``).
 """
 
 from __future__ import annotations
 
 import faulthandler
-import signal
 import sys
 import time
 from collections.abc import Callable
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..config.kinds import NODE_KINDS
+from ..config.schema import NodeConfig, entries
+from ..config.topics import TOPICS
 from ..core.params import ParameterError
+from ..timing.realtime import grid_time
+from ..timing.stats import NodeStats
 from . import ros_params
-from .node_params import NodeConfig
-from .stats import NodeStats
-
-#: default topic names (relative: a namespace or a remap moves them), docs/topics.md
-TOPICS = {
-    "pitch_true": "pitch/true",
-    "rate_true": "pitch_rate/true",
-    "command": "fin/command",
-    "deflection": "fin/deflection",
-    "imu": "imu",
-    "reference": "pitch/reference",
-    "clock": "/clock",
-}
+from .spin import make_spinner
+from .stop import stop_request
 
 
 def publisher_qos(depth: int) -> QoSProfile:
@@ -68,23 +60,22 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-class GraphNode(Node):
-    """A node of the loop: validated parameters (``self.config``), mode, stats."""
+class DescribedNode(Node):
+    """A node whose parameters are those of its kind's table (``config.schema.NODES``).
 
-    def __init__(self, spec_name: str, node_name: str | None = None):
-        super().__init__(node_name or spec_name, automatically_declare_parameters_from_overrides=False)
-        self.spec_name = spec_name
-        self.config: NodeConfig = ros_params.declare(self, spec_name)
-        self.graph = self.config.graph
-        self.sim = bool(self.get_parameter("use_sim_time").value)
-        self.stats = NodeStats(self.get_name(), "sim" if self.sim else "real")
+    ``self.config`` holds them validated; run-time changes go through ``apply_runtime``.
+    """
+
+    def __init__(self, kind: str, args: list[str]):
+        super().__init__(kind, automatically_declare_parameters_from_overrides=False)
+        self.kind = kind
+        self.config: NodeConfig = ros_params.configure(self, kind, args)
+        ros_params.declare(self, kind, self.config)
         self.finished = False
         self.exit_code = 0
-        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.add_on_set_parameters_callback(
-            ros_params.runtime_callback(spec_name, lambda: self.config, self._apply_runtime))
+            ros_params.runtime_callback(kind, lambda: self.config, self._apply_runtime))
 
-    # -- parameters ----------------------------------------------------------------------
     def _apply_runtime(self, new: NodeConfig, changes: dict) -> None:
         self.apply_runtime(new, changes)
         self.config = new
@@ -93,13 +84,32 @@ class GraphNode(Node):
         """Take a validated run-time change; raise ParameterError to refuse it."""
         raise ParameterError(f"{', '.join(changes)}: no run-time parameters on this node")
 
+    def finish(self, code: int = 0) -> None:
+        self.exit_code = code
+        self.finished = True
+
+    def close(self) -> None:
+        """Before the node is destroyed (statistics, files)."""
+
+
+class GraphNode(DescribedNode):
+    """A node of the loop: validated parameters, mode, timing, stats, loop topics."""
+
+    def __init__(self, kind: str, args: list[str]):
+        super().__init__(kind, args)
+        self.timing = self.config.timing
+        self.runtime = self.config.runtime
+        self.sim = bool(self.get_parameter("use_sim_time").value)
+        self.stats = NodeStats(self.get_name(), "sim" if self.sim else "real")
+        self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+
     # -- topics --------------------------------------------------------------------------
     def loop_publisher(self, msg_type, key: str):
-        return self.create_publisher(msg_type, TOPICS[key], publisher_qos(self.graph.queue_depth))
+        return self.create_publisher(msg_type, TOPICS[key].name, publisher_qos(self.runtime.queue_depth))
 
     def loop_subscription(self, msg_type, key: str, callback, sensor_data: bool = False):
-        return self.create_subscription(msg_type, TOPICS[key], callback,
-                                        subscriber_qos(self.sim, self.graph.queue_depth, sensor_data))
+        return self.create_subscription(msg_type, TOPICS[key].name, callback,
+                                        subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data))
 
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -118,16 +128,11 @@ class GraphNode(Node):
 
     def grid_time(self, period_ns: int) -> int:
         """The current real time rounded down to the period's grid (the sample time)."""
-        return (self.now_ns() // period_ns) * period_ns
-
-    # -- end -----------------------------------------------------------------------------
-    def finish(self, code: int = 0) -> None:
-        self.exit_code = code
-        self.finished = True
+        return grid_time(self.now_ns(), period_ns)
 
     def close(self) -> None:
         """Write the statistics (if asked) before the node is destroyed."""
-        path = self.graph.stats_path
+        path = self.runtime.stats_path
         if path:
             try:
                 self.stats.write(path)
@@ -140,47 +145,6 @@ def _one_line(exc: BaseException) -> str:
     return text.splitlines()[0]
 
 
-def make_executor(kind: str):
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
-        return EventsExecutor()
-    return SingleThreadedExecutor()
-
-
-class StopRequest:
-    """SIGINT / SIGTERM as a request the spin loop reads, not an exception.
-
-    rclpy's own handlers are not installed (``SignalHandlerOptions.NO``): with them a
-    signal shuts the context down from rclpy's signal thread while the main thread may
-    be inside a callback or already tearing the node down, and raises KeyboardInterrupt
-    wherever the main thread happens to be (inside a callback the EventsExecutor logs
-    it as FATAL). Here the main thread alone stops spinning and tears down, in order.
-    After the first signal a second one takes the default action (the process ends):
-    a teardown that blocks in native code can still be stopped by SIGTERM.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.signum: int | None = None
-        for s in self.SIGNALS:
-            signal.signal(s, self._on_signal)
-
-    def _on_signal(self, signum, frame) -> None:
-        self.signum = signum
-        self.release()
-
-    @property
-    def requested(self) -> bool:
-        return self.signum is not None
-
-    def release(self) -> None:
-        """From now on a signal has its default action (ends the process)."""
-        for s in self.SIGNALS:
-            signal.signal(s, signal.SIG_DFL)
-
-
 #: teardown longer than this [s] dumps every thread's traceback to stderr and exits 1
 #: (below the launcher's 5 s between SIGINT and SIGTERM, so a hang is reported, not killed)
 TEARDOWN_LIMIT_S = 4.0
@@ -188,64 +152,99 @@ TEARDOWN_LIMIT_S = 4.0
 SPIN_TIMEOUT_S = 0.1
 
 
-def run(factory: Callable[[], GraphNode], name: str, args: list[str] | None = None,
-        exit_process: bool = True) -> int:
-    """Entry point body of every node: start, spin until stopped or finished, tear down.
+def help_text(kind: str) -> str:
+    """``<node> --help``: what it is, how to give it parameters, its parameters."""
+    k = NODE_KINDS[kind]
+    lines = [f"usage: ros2 run dmpc_pitch {kind} [--ros-args --params-file FILE -p NAME:=VALUE "
+             f"-r FROM:=TO ...]", "", f"{kind}: {k.doc}", "",
+             "parameters (docs/parameters.md has units, ranges and sources):"]
+    for name, e in entries(kind).items():
+        m = e.field.metadata
+        default = e.field.default
+        shown = repr(list(default) if isinstance(default, tuple) else default)
+        if len(shown) > 40:
+            shown = shown[:37] + "..."
+        lines.append(f"  {name:34s} {shown:18s} {m['doc'][:70]}")
+    return "\n".join(lines)
 
-    A bad parameter (or argument) ends the node before it spins, with ONE line on
-    stderr naming it and status 2; SIGINT / SIGTERM end it with status 0 (``StopRequest``).
-    Teardown order: stop spinning, write the statistics, ``executor.shutdown()`` (the
-    EventsExecutor holds the node's handles while it tracks them), ``destroy_node()``
-    (its DDS entities are gone from the graph at once), then the context. After that
-    the process ends at once with the status (``exit_process``; ``_exit``): nothing of
-    the interpreter's own finalization (freeing numpy, scipy, rclpy: about 0.2 s of CPU,
-    seconds under load) is needed any more. ``exit_process=False`` returns the status.
+
+def wants_help(args: list[str]) -> bool:
+    """-h / --help among the arguments before any --ros-args."""
+    for a in args[1:]:
+        if a == "--ros-args":
+            return False
+        if a in ("-h", "--help"):
+            return True
+    return False
+
+
+def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str] | None = None,
+        exit_process: bool = True) -> int:
+    """Entry point body of every node: start, run until stopped or finished, tear down.
+
+    ``-h`` / ``--help`` prints the node's usage and parameters and exits 0 (nothing
+    starts). A bad parameter (or argument) ends the node before it runs, with ONE line on
+    stderr naming it and status 2; SIGINT / SIGTERM end it with status 0 (``nodes.stop``).
+    A node with a ``work(stop)`` method runs it (recorder, replay); the others are
+    spun (``spin.make_spinner``, the ``executor`` parameter) until ``finished``.
+    Teardown order: stop spinning, ``close()`` (statistics, files), the spinner's
+    ``shutdown()``, ``destroy_node()`` (its DDS entities are gone from the graph at
+    once), then the context. After that the process ends at once with the status
+    (``exit_process``; ``_exit``): nothing of the interpreter's own finalization (about
+    0.2 s of CPU, seconds under load) is needed any more.
     """
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.signals import SignalHandlerOptions
 
-    stop = StopRequest()
+    args = list(sys.argv if args is None else args)
+    if wants_help(args):
+        print(help_text(kind))
+        return 0
+    stop = stop_request()
     try:
-        rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl argument / params-file errors
-        print(f"{name}: cannot start: {_one_line(exc)}", file=sys.stderr)
+        print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
         return 2
-    node = executor = None
+    node = spinner = None
     code = None
     try:
         try:
-            node = factory()
+            node = factory(args)
         except (ParameterError, ParameterException) as exc:
-            print(f"{name}: bad parameter: {_one_line(exc)}", file=sys.stderr)
+            print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
             return 2
-        except (ValueError, NameValidationException, _impl.RCLError) as exc:
-            print(f"{name}: cannot start: {_one_line(exc)}", file=sys.stderr)
+        except (ValueError, NameValidationException, _impl.RCLError, OSError) as exc:
+            print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
             return 2
-        executor = make_executor(node.graph.executor)
-        executor.add_node(node)
-        try:
-            while not stop.requested and not node.finished and rclpy.ok():
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-        except ExternalShutdownException:
-            pass
-        code = node.exit_code
+        work = getattr(node, "work", None)
+        if work is not None:
+            code = work(stop)
+        else:
+            spinner = make_spinner(node.runtime.executor, node)
+            try:
+                while not stop.requested and not node.finished and rclpy.ok():
+                    spinner.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+            except ExternalShutdownException:
+                pass
+            code = node.exit_code
     finally:
         stop.release()
-        _teardown(node, executor)
+        _teardown(node, spinner)
     if exit_process:
         _exit(code)
     return code
 
 
-def _teardown(node: GraphNode | None, executor) -> None:
+def _teardown(node: DescribedNode | None, spinner) -> None:
     """In order, bounded by TEARDOWN_LIMIT_S (then a traceback of every thread and status 1)."""
     faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
     try:
         if node is not None:
             node.close()
-        if executor is not None:
-            executor.shutdown()
+        if spinner is not None:
+            spinner.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

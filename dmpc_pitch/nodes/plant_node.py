@@ -21,27 +21,29 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from ..config.scenario import LoopParams
+from ..config.schema import NONLINEAR, PlantRunParams
+from ..config.topics import TOPICS
 from ..core.body_linear import LinearBody
-from ..core.body_nonlinear import NonlinearBody, NonlinearBodyParams
+from ..core.body_nonlinear import NonlinearBody
 from ..core.params import RocketParams
-from ..sim.closed_loop import LoopParams
-from .base import TOPICS, GraphNode, publisher_qos, run
-from .node_params import PlantRunParams
+from ..timing.lockstep import CountedStream
+from .base import GraphNode, publisher_qos, run
 
 #: clock time after which the run counts as warmed up (stats: steady_speed)
 WARM_UP_NS = 1_000_000_000
 
 
 class PlantNode(GraphNode):
-    def __init__(self):
-        super().__init__("plant")
+    def __init__(self, args: list[str]):
+        super().__init__("plant", args)
         rocket = self.config[RocketParams]
         if self.config[LoopParams].body == "linear":
             self.body = LinearBody(rocket)
         else:
-            self.body = NonlinearBody(rocket, self.config.group(NonlinearBodyParams, "nonlinear."))
+            self.body = NonlinearBody(rocket, self.config[NONLINEAR])
         self.run_p: PlantRunParams = self.config[PlantRunParams]
-        self.dt_ns = self.graph.dt_ns
+        self.dt_ns = self.timing.dt_ns
         self.end_ns = int(round(self.run_p.duration_s * 1e9)) or None
         self.pub_pitch = self.loop_publisher(Float64, "pitch_true")
         self.pub_rate = self.loop_publisher(Float64, "rate_true")
@@ -55,7 +57,7 @@ class PlantNode(GraphNode):
         self.warm_mono_ns = None
         self.create_subscription_for_mode()
         self.get_logger().info(f"plant ({self.config[LoopParams].body}, CLalpha x{rocket.CLalpha_factor}, "
-                               f"CLdelta x{rocket.CLdelta_factor}) at {self.graph.physics_rate_hz:g} Hz, "
+                               f"CLdelta x{rocket.CLdelta_factor}) at {self.timing.physics_rate_hz:g} Hz, "
                                f"{'sim-time' if self.sim else 'real time'}")
 
     def create_subscription_for_mode(self) -> None:
@@ -63,12 +65,12 @@ class PlantNode(GraphNode):
         if self.sim:
             # the loop QoS (keep-last queue_depth): a depth-1 history lost /clock samples to
             # readers outside the lockstep (recorder); depth-1 readers still get the latest
-            qos = publisher_qos(self.graph.queue_depth)
-            self.pub_clock = self.create_publisher(Clock, TOPICS["clock"], qos)
+            qos = publisher_qos(self.runtime.queue_depth)
+            self.pub_clock = self.create_publisher(Clock, TOPICS["clock"].name, qos)
             self.clock_msg = Clock()
             self.pending: deque[float] = deque()
             self.started = False
-            self.i = 0
+            self.deflections = CountedStream(self.dt_ns, offset=1)   # the i-th is delta_a(t_(i+1))
             self.wait_started = time.monotonic()
             self.start_timer = self.create_timer(0.02, self.try_start, clock=self.wall)
             self.try_start()
@@ -109,8 +111,7 @@ class PlantNode(GraphNode):
         """The i-th deflection is delta_a(t_i): move the body to t_i (FOH)."""
         if self.finished:
             return
-        self.i += 1
-        t = self.i * self.dt_ns
+        t = self.deflections.next_ns()
         self.body.step(t, deflection_rad)
         self.publish_state(t)
 
@@ -136,7 +137,7 @@ class PlantNode(GraphNode):
     def publish_state(self, t_ns: int) -> None:
         rate, pitch = self.body.output()
         self.last_ns = t_ns
-        if self.sim and (self.run_p.clock_every_step or t_ns % self.graph.Ts_ns == 0):
+        if self.sim and (self.run_p.clock_every_step or t_ns % self.timing.Ts_ns == 0):
             c = self.clock_msg.clock
             c.sec, c.nanosec = divmod(t_ns, 1_000_000_000)
             self.pub_clock.publish(self.clock_msg)

@@ -18,30 +18,31 @@ import time
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from ..config.topics import TOPICS
 from ..core.reference import Reference, ReferenceParams
-from .base import CLOCK_QOS, TOPICS, GraphNode, run
+from .base import CLOCK_QOS, GraphNode, run
 
 #: how far ahead of the clock the sim-time stream runs [ticks]
 LOOKAHEAD_TICKS = 10
 
 
 class ReferenceNode(GraphNode):
-    def __init__(self):
-        super().__init__("reference")
+    def __init__(self, args: list[str]):
+        super().__init__("reference", args)
         p = self.config[ReferenceParams]
         self.ref = Reference(p)
-        self.Ts_ns = self.graph.Ts_ns
+        self.Ts_ns = self.timing.Ts_ns
         self.pub = self.loop_publisher(Float64, "reference")
         self.msg = Float64()
         self.k = 0
         self.t_start = None
         self.get_logger().info(f"reference: {p.kind}, amplitude {p.amplitude_rad:g} rad, "
                                f"duration {p.duration_s:g} s, {'sim-time' if self.sim else 'real time'}")
-        if self.sim and self.graph.queue_depth < LOOKAHEAD_TICKS + 2:
-            self.get_logger().warning(f"queue_depth {self.graph.queue_depth} < {LOOKAHEAD_TICKS + 2}: "
+        if self.sim and self.runtime.queue_depth < LOOKAHEAD_TICKS + 2:
+            self.get_logger().warning(f"queue_depth {self.runtime.queue_depth} < {LOOKAHEAD_TICKS + 2}: "
                                       "a late controller may miss references")
         if self.sim:
-            self.clock_sub = self.create_subscription(Clock, TOPICS["clock"], self.on_clock, CLOCK_QOS)
+            self.clock_sub = self.create_subscription(Clock, TOPICS["clock"].name, self.on_clock, CLOCK_QOS)
             self.publish_ahead(0)
         else:
             self.timer = self.aligned_timer(self.Ts_ns, self.on_timer)

@@ -1,15 +1,19 @@
-"""ROS side of the parameter table: descriptors from the specs, declaration, run-time changes.
+"""ROS side of the parameter table: declaration from the specs, run-time changes.
 
-Start-up: the overrides a node received (``--params-file``, ``-p``) are checked through
-the core classes *before* anything is declared, so a bad value stops the node with the
-core's one-line text; then every parameter is declared with its validated value and a
-descriptor generated from the spec (description with unit and source, range, read-only
-unless the spec says ``runtime=True``).
+Start-up: the node's command line (``--params-file``, ``-p``) is read with the
+precedence ROS 2 applies (``config.sources``) and checked by ``config.loading`` *before*
+anything is declared, so a bad value, an unknown name in the node's own section, or a
+value that ROS 2 would silently ignore stops the node with one line; names given for
+every node (``/**``) that this node does not have are passed over with a debug line.
+Then every parameter is declared with its validated value and a descriptor generated
+from the spec (description with unit and source, range, read-only unless the spec says
+``runtime=True``). Empty lists are declared with an empty typed value, so ``ros2 param
+get`` and ``dump`` show them.
 
 Run time: rclpy first refuses read-only parameters, wrong types and values outside the
-descriptor's range; the node's callback then validates the change through the core
-(open bounds, relations) and lets the node apply it (``apply``) or refuses it with the
-reason. A refused change changes nothing.
+descriptor's range; the node's callback then validates the change (open bounds,
+relations) and lets the node apply it (``apply``) or refuses it with the reason. A
+refused change changes nothing.
 """
 
 from __future__ import annotations
@@ -27,19 +31,24 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..config.loading import node_config
+from ..config.schema import NodeConfig, ParamEntry, entries
+from ..config.sources import ParamSources
 from ..core.params import ParameterError, range_text
-from .node_params import NodeConfig, ParamEntry, entries, validate
 
 _TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
-          tuple: ParameterType.PARAMETER_DOUBLE_ARRAY}
+          float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+_ARRAYS = {float: (ParameterType.PARAMETER_DOUBLE_ARRAY, Parameter.Type.DOUBLE_ARRAY),
+           str: (ParameterType.PARAMETER_STRING_ARRAY, Parameter.Type.STRING_ARRAY)}
 
 
 def ros_type(e: ParamEntry) -> int:
+    if isinstance(e.field.default, tuple):
+        return _ARRAYS[e.field.metadata.get("items", float)][0]
     return _TYPES[type(e.field.default)]
 
 
-def descriptor(e: ParamEntry) -> ParameterDescriptor:
+def descriptor(e: ParamEntry, read_only: bool | None = None) -> ParameterDescriptor:
     """ParameterDescriptor of one entry: description with unit, range, read-only flag."""
     m = e.field.metadata
     unit = f" [{m['unit']}]" if m["unit"] else ""
@@ -48,7 +57,7 @@ def descriptor(e: ParamEntry) -> ParameterDescriptor:
         description=f"{m['doc']}{unit} ({m['source']})",
         additional_constraints=f"{range_text(e.field)}"
                                + ("; may change at run time" if e.runtime else "; fixed at start"),
-        read_only=not e.runtime)
+        read_only=(not e.runtime) if read_only is None else read_only)
     lo = -math.inf if m["lo"] is None else m["lo"]
     hi = math.inf if m["hi"] is None else m["hi"]
     if d.type == ParameterType.PARAMETER_DOUBLE and (m["lo"] is not None or m["hi"] is not None):
@@ -58,47 +67,47 @@ def descriptor(e: ParamEntry) -> ParameterDescriptor:
     return d
 
 
-def received_overrides(node: Node, builtin: set[str]) -> dict:
-    """The values given to this node at start (params files, -p), minus rclpy's own."""
-    raw = getattr(node, "_parameter_overrides", {})
-    return {name: p.value for name, p in raw.items()
-            if name not in builtin and not name.startswith("qos_overrides.")}
+def configure(node: Node, kind: str, args: list[str]) -> NodeConfig:
+    """The validated configuration of ``node`` (a node of ``kind``) from its command line
+    ``args``; ParameterError (one line) on anything that must stop it."""
+    sources = ParamSources.from_ros_args(list(args))
+    return node_config(sources, kind, node.get_fully_qualified_name(),
+                       passed_over=node.get_logger().debug)
 
 
-def declare(node: Node, spec_name: str) -> NodeConfig:
-    """Validate the overrides of ``node`` through the core, then declare every parameter.
-
-    Raises ParameterError (one line, the core's text with the ROS name) on a bad value.
-    """
-    builtin = set(node._parameters)                       # use_sim_time, ... (declared by rclpy)
-    cfg = validate(spec_name, received_overrides(node, builtin))
+def declare(node: Node, kind: str, cfg: NodeConfig) -> None:
+    """Declare every parameter of ``kind`` with its validated value and descriptor."""
     values = cfg.values()
-    for name, e in entries(spec_name).items():
+    for name, e in entries(kind).items():
         v = values[name]
-        if v == ():       # rclpy cannot type an empty list: declared typed, without a value
-            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor(e), ignore_override=True)
-        elif isinstance(v, tuple):
-            node.declare_parameter(name, [float(x) for x in v], descriptor(e), ignore_override=True)
+        if isinstance(v, tuple):
+            ptype = _ARRAYS[e.field.metadata.get("items", float)][1]
+            items = [str(x) for x in v] if ptype == Parameter.Type.STRING_ARRAY else [float(x) for x in v]
+            if items:
+                node.declare_parameter(name, items, descriptor(e), ignore_override=True)
+            else:     # rclpy infers no type from [], so: typed, set empty, then the real descriptor
+                node.declare_parameter(name, ptype, descriptor(e, read_only=False), ignore_override=True)
+                node.set_parameters([Parameter(name, ptype, [])])
+                node.set_descriptor(name, descriptor(e))
         else:
             node.declare_parameter(name, v, descriptor(e), ignore_override=True)
-    return cfg
 
 
 def _value(p: Parameter):
     v = p.value
-    if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY):
+    if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.INTEGER_ARRAY, Parameter.Type.STRING_ARRAY):
         return tuple(v)
     return v
 
 
-def runtime_callback(spec_name: str, get_cfg: Callable[[], NodeConfig],
+def runtime_callback(kind: str, get_cfg: Callable[[], NodeConfig],
                      apply: Callable[[NodeConfig, dict], None]):
-    """An on-set-parameters callback: core validation, then ``apply(new_cfg, changes)``.
+    """An on-set-parameters callback: validation, then ``apply(new_cfg, changes)``.
 
     ``apply`` may raise ParameterError (or ValueError) to refuse; otherwise the change
     is committed by the caller's ``apply``.
     """
-    table = entries(spec_name)
+    table = entries(kind)
 
     def callback(params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: _value(p) for p in params if p.name in table}

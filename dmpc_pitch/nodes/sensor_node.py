@@ -16,32 +16,32 @@ import sys
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
+from ..config.schema import ImuParams
 from ..core.params import SensorParams
 from ..core.sensor import RateSensor
+from ..timing.lockstep import CountedStream
 from .base import GraphNode, run
-from .node_params import ImuParams
-from .telemetry import ImuWriter
+from .msgs import ImuWriter
 
 
 class SensorNode(GraphNode):
-    def __init__(self):
-        super().__init__("sensor")
+    def __init__(self, args: list[str]):
+        super().__init__("sensor", args)
         self.sensor = RateSensor(self.config[SensorParams])
         ip = self.config[ImuParams]
         self.writer = ImuWriter(ip.frame_id, ip.angular_velocity_variance, ip.orientation_variance)
-        self.Ts_ns, self.dt_ns = self.graph.Ts_ns, self.graph.dt_ns
+        self.Ts_ns, self.dt_ns = self.timing.Ts_ns, self.timing.dt_ns
         self.pub = self.loop_publisher(Imu, "imu")
         self.sub = self.loop_subscription(Float64, "rate_true", self.on_rate)
-        self.i = 0
+        self.rates = CountedStream(self.dt_ns)           # sim-time: the i-th is Q(t_i)
         self.last_t = None
         self.last_tick = None
-        self.get_logger().info(f"sensor: Imu at {self.graph.rate_hz:g} Hz in frame '{ip.frame_id}', "
+        self.get_logger().info(f"sensor: Imu at {self.timing.rate_hz:g} Hz in frame '{ip.frame_id}', "
                                f"{'sim-time' if self.sim else 'real time'}")
 
     def on_rate(self, msg: Float64) -> None:
         if self.sim:
-            t = self.i * self.dt_ns
-            self.i += 1
+            t = self.rates.next_ns()
             if t == 0:
                 rate_m, pitch_m = self.sensor.output()
             else:

@@ -1,4 +1,4 @@
-"""The paper's printed numbers against the readings of its gaps (PAPER_NOTES 1-4, 6).
+"""The paper's printed numbers against the readings of its gaps (docs/paper_gaps.md, gaps 1-4, 6).
 
 A reading fixes what the paper leaves open: b1 with CLdelta (linearization) or CLalpha
 (as printed), the sign of a1's second term, ar = exp(-Ts/Tr) or exp(-3 Ts/Tr); the air
@@ -26,14 +26,22 @@ from ..analysis.margins import (
     plant_discrete,
 )
 from ..core.body_linear import coefficients
-from ..core.controllers import design_for_rocket
-from ..core.params import ActuatorParams, CompensatorParams, DMPCParams, RocketParams, SensorParams
+from ..core.laws import design_for_rocket
+from ..core.params import (
+    ActuatorParams,
+    CompensatorParams,
+    DMPCParams,
+    RocketParams,
+    SensorParams,
+    TimingParams,
+)
 from ..core.process import resonance_rad_s
 
 #: The numbers printed in the paper (Sec. 2, 3.1, 4) and the half unit of their last digit.
 PAPER = dict(Kd=-0.9297, Kxm1=(-0.3959, 0.3967), resonance_rad_s=2.1, Kp=-2.2383, Kr=-0.7967,
              omega_f_rad_s=20 * math.pi, zeta_f=0.8, Tr_s=7.0, H=5, Ts_s=0.01)
 HALF_DIGIT = 5e-5
+TS_S = TimingParams().Ts_s        # the loop's Ts (the paper's 10 ms)
 RHO_RANGE = (0.05, 2.0)           # kg/m^3, the range RocketParams accepts
 
 
@@ -64,7 +72,8 @@ READINGS = tuple(Reading(b1, a1, ar) for b1, a1, ar in itertools.product(
 @functools.lru_cache(maxsize=4096)
 def _gains(reading: Reading, rho: float, realization: str, H: int):
     # the internal model's delay does not enter Kd, Kxm1, g0 (eq. (20)): leave it out here
-    d = design_for_rocket(reading.rocket(rho), reading.dmpc(DMPCParams(H=H, model_delay_s=0.0), realization))
+    d = design_for_rocket(reading.rocket(rho), reading.dmpc(DMPCParams(H=H, model_delay_s=0.0), realization),
+                          TS_S)
     return d.Kd, tuple(float(v) for v in d.Kxm1), d.g0, d.ar
 
 
@@ -110,18 +119,18 @@ def _fn(reading: Reading, key: str):
 def compensator_margins(reading: Reading, rho: float) -> dict:
     """Nominal loop margins of the paper's compensator on the plant of ``reading`` at ``rho``."""
     act, sens, comp = ActuatorParams(), SensorParams(), CompensatorParams()
-    L = loop_transfer(plant_discrete(reading.rocket(rho), act, sens, comp.Ts_s), compensator_feedback(comp))
+    L = loop_transfer(plant_discrete(reading.rocket(rho), act, sens, TS_S), compensator_feedback(comp, TS_S))
     return margins(L)
 
 
 def compensator_stability_rho(reading: Reading = Reading()) -> float:
     """rho at which the paper's compensator loses nominal stability (closed-loop |pole| = 1)."""
     act, sens, comp = ActuatorParams(), SensorParams(), CompensatorParams()
-    C = compensator_feedback(comp)
+    C = compensator_feedback(comp, TS_S)
 
     def radius(r):
         return closed_loop_spectral_radius(loop_transfer(plant_discrete(reading.rocket(r), act, sens,
-                                                                        comp.Ts_s), C))
+                                                                        TS_S), C))
     return fit_rho(radius, 1.0, n_scan=12)
 
 
@@ -156,9 +165,10 @@ def rho_sweep(rhos, readings=READINGS) -> dict:
 
 def realization_check(rocket: RocketParams, dmpc: DMPCParams, n_freq: int = 400) -> dict:
     """Item 4: Kd, Kxm1 and the controller's frequency response in both realizations."""
-    designs = {r: design_for_rocket(rocket, dmpc.replace(realization=r)) for r in ("companion", "observable")}
-    w = np.logspace(-3, np.log10(0.999 * np.pi / dmpc.Ts_s), n_freq)
-    z = np.exp(1j * w * dmpc.Ts_s)
+    designs = {r: design_for_rocket(rocket, dmpc.replace(realization=r), TS_S)
+               for r in ("companion", "observable")}
+    w = np.logspace(-3, np.log10(0.999 * np.pi / TS_S), n_freq)
+    z = np.exp(1j * w * TS_S)
     resp = {r: np.squeeze(dmpc_feedback(d)(z))[0] for r, d in designs.items()}   # pitch -> u
     rel = np.max(np.abs(resp["companion"] - resp["observable"]) / np.abs(resp["companion"]))
     return dict(designs=designs, max_rel_freq_diff=float(rel))

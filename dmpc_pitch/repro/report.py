@@ -70,7 +70,7 @@ decomposed-model predictive control*, IFAC 2005.
 
 Settings of this run: reference step {R.base.reference.amplitude_rad:g} rad at
 t = {R.base.reference.start_s:g} s, runs of {R.base.reference.duration_s:g} s, controller
-Ts = {1e3 * R.base.loop.Ts_s:g} ms, physics step {1e3 * R.base.loop.physics_dt_s:g} ms, linear body
+Ts = {1e3 * R.base.Ts_s:g} ms, physics step {1e3 * R.base.timing.dt_s:g} ms, linear body
 eq. (9)-(10), fin limit +-{R.base.actuator.limit_rad:g} rad, delay Td = {1e3 * R.base.actuator.delay_s:g} ms.
 Monte Carlo: {o['samples']} samples, seed {o['seed']}. Wall time of this run: {R.wall_s:.0f} s.
 
@@ -149,9 +149,9 @@ def section_readings(R) -> str:
     cla3 = R.consistency_by(Reading("CLalpha", "printed", "exp(-3Ts/Tr)"))
     kx_h = "; ".join(f"H = {H}: {vec(k)} (2/H = {f(2 / H, 3)})" for H, k in R.kxm1_by_H)
     rc = R.realization
-    text = f"""## 2. The readings of the paper's gaps (PAPER_NOTES items 1-4, 6)
+    text = f"""## 2. The readings of the paper's gaps (docs/paper_gaps.md, gaps 1-4, 6)
 
-### 2.1 Air density (item 1): how the printed numbers move with rho
+### 2.1 Air density (gap 1): how the printed numbers move with rho
 
 The gains and the resonance depend on rho through q = rho V^2 / 2 only. Kd for the four
 readings of b1 and ar (a1 printed), Kxm1 in the companion form, and the resonance of Gr:
@@ -205,7 +205,7 @@ margin {f(best['compensator_at_rho_Kd']['gain_margin'], 2)}, phase margin
 decimal ({vec(best['at_rho_Kd']['Kxm1'])}) and the resonance is
 {f(best['at_rho_Kd']['resonance_rad_s'], 2)} rad/s instead of about 2.1.
 
-### 2.3 b1 with CLdelta or CLalpha (item 2)
+### 2.3 b1 with CLdelta or CLalpha (gap 2)
 
 Linearizing eq. (1)-(8) gives the control-moment derivative ne q S CLdelta lc / Iy as the
 s-coefficient of the numerator (derivation in `core/body_linear.py`); the printed CLalpha
@@ -215,21 +215,21 @@ rho = {f(cla['rho_Kd'], 3)} or {f(cla3['rho_Kd'], 3)} kg/m^3 ({pct(cla['rho_Kd']
 {_stable_word(cla3['compensator_at_rho_Kd'])} on the exp(-3Ts/Tr) fit. The derivation and the Kd fit at
 a plausible density both point to CLdelta, the project's default.
 
-### 2.4 The sign of a1 (item 6)
+### 2.4 The sign of a1 (gap 6)
 
 The second term of a1 is small: at sea level a1 = {f(a1p['a1'])} (printed sign) or
 {f(a1l['a1'])} (linearized); Kd moves by {f(100 * abs(a1l['Kd'] / a1p['Kd'] - 1), 3)} % and the resonance by
 {f(100 * abs(a1l['resonance_rad_s'] / a1p['resonance_rad_s'] - 1), 3)} %. The choice does not change
 any conclusion drawn here; the default keeps the printed sign.
 
-### 2.5 ar from Tr (item 3)
+### 2.5 ar from Tr (gap 3)
 
 exp(-3Ts/Tr) is exp(-Ts/(Tr/3)): it is the time-constant reading with Tr/3, so the Tr/H sweep
 (section 8) covers both. Kd scales with 1 - ar^H (a factor {f(R.ar_ratio, 3)} between the readings).
 With the derived b1, the ar readings whose Kd fit leaves the paper's compensator nominally
 stable: {", ".join(comp_ok) or "none"}.
 
-### 2.6 The realization of Gmp(z) (item 4)
+### 2.6 The realization of Gmp(z) (gap 4)
 
 Kd is {f(rc['designs']['companion'].Kd, 10)} (companion) and
 {f(rc['designs']['observable'].Kd, 10)} (observable); Kxm1 is
@@ -311,7 +311,7 @@ def section_margins(R) -> str:
                          f(m["delay_margin_s"], 4), f(m["closed_loop_stable"])])
     return f"""## 5. Loop margins at the nine corners
 
-Linearized loop (no fin limit), discrete at Ts = {1e3 * R.base.loop.Ts_s:g} ms, broken at the fin command
+Linearized loop (no fin limit), discrete at Ts = {1e3 * R.base.Ts_s:g} ms, broken at the fin command
 (the controller's output, before the delay and the actuator): L(z) = -C(z) P(z), with P the
 exact sampled Ga Grb Gs with the sensor's integrated pitch and the 1.5-sample delay split
 exactly (`core.delay.split_delay_matrices`), C the DMPC's linear form (`core.dmpc.linear_form`)
@@ -426,7 +426,7 @@ def section_sweep(R) -> str:
                      f"{r['corners_settled']}/9", f"{r['corners_linear_stable']}/9",
                      f(r["worst_settling_s"], 2)])
     cn = R.corners["compensator"]["metrics"][CORNERS.index((1.0, 1.0))]
-    return f"""## 8. Tr and H: the trade-off behind "faster" (PAPER_NOTES 7)
+    return f"""## 8. Tr and H: the trade-off behind "faster" (docs/paper_gaps.md, gap 7)
 
 DMPC with ar = {R.base.dmpc.ar_reading} at each (Tr, H), designed on the nominal model: nominal metrics and
 margins, and over the nine corners the number settled, linearly stable, and the worst rate

@@ -21,7 +21,7 @@ from ..analysis.margins import closed_loop_poles, plant_matrices
 from ..analysis.metrics import dominant_frequency_hz
 from ..core.body_linear import coefficients
 from ..core.compensator import rate_filter_discrete
-from ..core.controllers import design_for_rocket
+from ..core.laws import design_for_rocket
 from ..core.params import ParameterError
 from ..core.process import resonance_rad_s
 from ..sim.batch import simulate_batch
@@ -63,22 +63,23 @@ def compute(quick: bool, samples: int, seed: int, physics_dt_s: float, progress)
 
     # ---- gains at the defaults ----------------------------------------------------------
     R.coeff = coefficients(rocket)
-    R.design = design_for_rocket(rocket, base.dmpc)
-    R.design_obs = design_for_rocket(rocket, base.dmpc.replace(realization="observable"))
+    Ts = base.Ts_s
+    R.design = design_for_rocket(rocket, base.dmpc, Ts)
+    R.design_obs = design_for_rocket(rocket, base.dmpc.replace(realization="observable"), Ts)
     R.resonance_rad_s = resonance_rad_s(rocket, act, sens)
     R.filters = {}
     for method in ("tustin", "zoh"):
-        A, B, C, D = rate_filter_discrete(base.compensator.replace(discretization=method))
+        A, B, C, D = rate_filter_discrete(base.compensator.replace(discretization=method), Ts)
         num, den = scipy.signal.ss2tf(A, B[:, None], C[None, :], np.array([[D]]))
         R.filters[method] = (np.squeeze(num), den)
-    R.kxm1_by_H = [(H, design_for_rocket(rocket, base.dmpc.replace(H=H)).Kxm1) for H in (2, 5, 10)]
+    R.kxm1_by_H = [(H, design_for_rocket(rocket, base.dmpc.replace(H=H), Ts).Kxm1) for H in (2, 5, 10)]
     R.b1_ratio = rocket.CLalpha_nominal / rocket.CLdelta_nominal
     p = base.dmpc
-    ar1, ar3 = math.exp(-p.Ts_s / p.Tr_s), math.exp(-3 * p.Ts_s / p.Tr_s)
+    ar1, ar3 = math.exp(-Ts / p.Tr_s), math.exp(-3 * Ts / p.Tr_s)
     R.ar_ratio = (1 - ar3 ** p.H) / (1 - ar1 ** p.H)
     progress("gains at the defaults")
 
-    # ---- readings (PAPER_NOTES 1-4) ------------------------------------------------------
+    # ---- readings (docs/paper_gaps.md, gaps 1-4) ------------------------------------------------------
     chosen = [r for r in readings.READINGS if r.a1 == "printed"] if quick else readings.READINGS
     R.consistency = readings.consistency_table(chosen, n_scan=8 if quick else 16)
     progress(f"readings: rho fits for {len(R.consistency)} readings")
@@ -115,9 +116,9 @@ def compute(quick: bool, samples: int, seed: int, physics_dt_s: float, progress)
     Trs = (0.2, 1.0, 7.0) if quick else (0.1, 0.2, 0.35, 0.5, 1.0, 2.0, 3.5, 7.0)
     Hs = (5,) if quick else (2, 5, 10, 20)
     R.sweep_rows = studies.tr_h_sweep(base, Trs, Hs, progress)
-    body_z = np.exp(np.roots(R.coeff.den) * base.loop.Ts_s)
+    body_z = np.exp(np.roots(R.coeff.den) * Ts)
     R.body_pole_radius = float(np.max(np.abs(body_z)))
-    cl = closed_loop_poles(plant_matrices(rocket, act, sens, base.loop.Ts_s),
+    cl = closed_loop_poles(plant_matrices(rocket, act, sens, Ts),
                            studies.feedback_controller(base, "dmpc"))
     R.body_pole_gap = float(max(np.min(np.abs(cl - z)) for z in body_z))
 

@@ -19,15 +19,15 @@ import numpy as np
 
 from ..analysis.margins import (
     closed_loop_radius,
-    compensator_feedback,
-    dmpc_feedback,
+    feedback_part,
+    law_controller,
     loop_margins,
     plant_matrices,
 )
 from ..analysis.metrics import OSCILLATION_CUTOFF_HZ, fin_metrics, oscillation_energy, step_metrics
-from ..core.controllers import design_for_rocket
+from ..config.scenario import Scenario
+from ..core.params import TimingParams
 from ..sim.batch import simulate_batch
-from ..sim.closed_loop import LoopParams, Scenario
 
 KINDS = ("dmpc", "compensator")
 FACTORS = (0.6, 1.0, 1.4)
@@ -50,8 +50,14 @@ class Progress:
             print(f"[{time.perf_counter() - self.t0:6.1f} s] {text}", flush=True)
 
 
-def with_controller(sc: Scenario, kind: str, **loop_changes) -> Scenario:
-    return sc.with_(loop=sc.loop.replace(controller=kind, **loop_changes))
+def with_controller(sc: Scenario, kind: str, Ts_s: float | None = None,
+                    physics_dt_s: float | None = None) -> Scenario:
+    """The scenario with another controller (and sample time / physics step)."""
+    sc = sc.with_(loop=sc.loop.replace(controller=kind))
+    if Ts_s is not None or physics_dt_s is not None:
+        sc = sc.with_(timing=TimingParams(rate_hz=1.0 / (Ts_s or sc.Ts_s),
+                                          physics_rate_hz=1.0 / (physics_dt_s or sc.timing.dt_s)))
+    return sc
 
 
 # --------------------------------------------------------------------------------------
@@ -108,16 +114,12 @@ def corner_study(base: Scenario, progress: Progress, margins_too: bool = True) -
 # --------------------------------------------------------------------------------------
 def feedback_controller(sc: Scenario, kind: str):
     """The scenario's controller as a linear [pitch, rate] -> u system (designed once)."""
-    Ts = sc.loop.Ts_s
-    if kind == "dmpc":
-        design_rocket = sc.design_rocket or sc.rocket.varied(1.0, 1.0)
-        return dmpc_feedback(design_for_rocket(design_rocket, sc.dmpc.replace(Ts_s=Ts)))
-    return compensator_feedback(sc.compensator.replace(Ts_s=Ts))
+    return feedback_part(law_controller(with_controller(sc, kind).law().form))
 
 
 def sampled_plants(sc: Scenario, a, d) -> list:
     """plant_matrices per sample of the factors."""
-    return [plant_matrices(sc.rocket.varied(float(x), float(y)), sc.actuator, sc.sensor, sc.loop.Ts_s)
+    return [plant_matrices(sc.rocket.varied(float(x), float(y)), sc.actuator, sc.sensor, sc.Ts_s)
             for x, y in zip(a, d, strict=True)]
 
 
@@ -163,7 +165,7 @@ def monte_carlo(base: Scenario, n: int, seed: int, progress: Progress) -> MonteC
 
 
 # --------------------------------------------------------------------------------------
-# Tr / H sweep (PAPER_NOTES 7)
+# Tr / H sweep (docs/paper_gaps.md, gap 7)
 # --------------------------------------------------------------------------------------
 def tr_h_sweep(base: Scenario, Trs, Hs, progress: Progress) -> list[dict]:
     """DMPC at each (Tr, H): nominal metrics and margins, corners settled / linearly stable."""
@@ -200,13 +202,13 @@ CONTINUOUS_TS_S = 0.001
 def compensator_variants(base: Scenario, progress: Progress, duration_s: float | None = None) -> list[dict]:
     """Nominal compensator: ZOH, Tustin, FOH at Ts, and a near-continuous one at 1 ms."""
     rows = []
-    variants = [("zoh", base.loop.Ts_s), ("tustin", base.loop.Ts_s), ("foh", base.loop.Ts_s),
+    variants = [("zoh", base.Ts_s), ("tustin", base.Ts_s), ("foh", base.Ts_s),
                 ("continuous", CONTINUOUS_TS_S)]
     for name, Ts in variants:
         method = "tustin" if name == "continuous" else name
         sc = base.with_(compensator=base.compensator.replace(discretization=method))
         sc = with_controller(sc, "compensator", Ts_s=Ts,
-                             physics_dt_s=min(base.loop.physics_dt_s, CONTINUOUS_TS_S))
+                             physics_dt_s=min(base.timing.dt_s, CONTINUOUS_TS_S))
         r, mets = batch_metrics(sc, [1.0], [1.0], duration_s)
         rows.append(dict(name=name, Ts_s=Ts, metrics=mets[0], margins=loop_margins(sc, "compensator"),
                          t_s=r.t_s, pitch_rad=r.pitch_rad[0], command_rad=r.command_rad[0]))
@@ -215,4 +217,4 @@ def compensator_variants(base: Scenario, progress: Progress, duration_s: float |
 
 
 def default_scenario(physics_dt_s: float = 0.001) -> Scenario:
-    return Scenario(loop=LoopParams(physics_dt_s=physics_dt_s))
+    return Scenario(timing=TimingParams(physics_rate_hz=1.0 / physics_dt_s))

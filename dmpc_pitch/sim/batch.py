@@ -5,9 +5,8 @@ exact discretizations from ``core.lti.discretize``, the same FOH coupling, the s
 staircase, event order and fin limit), with the B runs in the last axis of every array:
 
 - the controller is designed once, on ``scenario.design_rocket`` (or the nominal rocket),
-  and runs as its linear form: DMPC ``u = Kd (w - yp) + L z, z+ = M z + N u``
-  (``core.dmpc.linear_form``), the compensator with its discrete filter matrices
-  (``core.compensator.rate_filter_discrete``);
+  and runs as the linear form both laws share (``core.linear_law``):
+  ``u = clamp(L z + d . [w, yp, q]), z+ = M z + N u + E [w, yp, q]``;
 - the plant is varied per run, ``RocketParams.varied(CLalpha_factor, CLdelta_factor)``.
   Only the linear body (eq. (9)-(10)) is batched; the nonlinear body is refused (run
   ``simulate`` per run for it).
@@ -44,15 +43,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config.scenario import Scenario
 from ..core.actuator import Actuator
 from ..core.body_linear import LinearBody
-from ..core.compensator import rate_filter_discrete
-from ..core.controllers import CompensatorController, DMPCController
-from ..core.dmpc import linear_form
+from ..core.delay import check_delay_grid
+from ..core.limits import clamp_fin_array
 from ..core.params import ParameterError
 from ..core.reference import Reference
 from ..core.sensor import RateSensor
-from .closed_loop import Scenario, SimResult, check_delay_grid, make_controller
+from .closed_loop import SimResult
 
 #: per-run fields of SimResult (t_s is shared)
 FIELDS = ("ref_rad", "pitch_rad", "rate_rad_s", "pitch_meas_rad", "rate_meas_rad_s",
@@ -131,9 +130,7 @@ def _body_matrices(scenario: Scenario, a: np.ndarray, d: np.ndarray, dt_ns: int)
             rocket = scenario.rocket.varied(float(a[b]), float(d[b]))
         except ParameterError as exc:
             raise ParameterError(f"run {b} of the batch: {exc}") from None
-        blk = LinearBody(rocket).block
-        P, g0, g1 = blk.matrices(dt_ns)
-        C, D = blk.ss.C, blk.ss.D[:, 0]
+        P, g0, g1, C, D = LinearBody(rocket).step_matrices(dt_ns)
         nq = P.shape[0] - 1
         if (np.max(np.abs(P[:nq, nq])) > 1e-12 or abs(P[nq, nq] - 1.0) > 1e-12
                 or C[0, nq] != 0.0 or np.any(C[1] != np.eye(nq + 1)[nq]) or D[1] != 0.0):
@@ -233,7 +230,7 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     SimResult fields to keep; ``dtype``: their storage type (float64 or float32).
     """
     t_start = time.perf_counter()
-    sc, loop = scenario, scenario.loop
+    sc, loop, timing = scenario, scenario.loop, scenario.timing
     if loop.body != "linear":
         raise ParameterError(f"LoopParams.body = {loop.body!r}: the batch simulator runs the "
                              "linear body only (per-run coefficients of eq. (9)-(10)); "
@@ -254,42 +251,31 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     duration_s = sc.reference.duration_s if duration_s is None else duration_s
     if not duration_s > 0:
         raise ParameterError(f"duration_s = {duration_s!r}: expected > 0")
-    Ts_ns = int(round(loop.Ts_s * 1e9))
-    dt_ns = int(round(loop.physics_dt_s * 1e9))
-    P = Ts_ns // dt_ns
-    check_delay_grid(sc.actuator.delay_s, loop.physics_dt_s)
-    n = int(round(duration_s / loop.Ts_s)) + 1
+    Ts_ns, dt_ns, P = timing.Ts_ns, timing.dt_ns, timing.steps_per_tick
+    check_delay_grid(sc.actuator.delay_s, timing.dt_s)
+    n = int(round(duration_s * 1e9 / Ts_ns)) + 1
     B = a.size
 
-    # ---- controller, designed once on the nominal (or design) model ------------------
-    ctrl = make_controller(sc)
-    limit = float(sc.actuator.limit_rad)
-    is_dmpc = isinstance(ctrl, DMPCController)
-    if is_dmpc:
-        L, M, N = linear_form(ctrl.design)
-        Kd = float(ctrl.design.Kd)
-        z0 = np.concatenate([np.asarray(v, float) for v in ctrl.internals().values()])
-        z = np.repeat(z0[:, None], B, axis=1)          # its reset state [xm1; xd; u history]
-        NB = np.repeat(N[:, None], B, axis=1)
-    elif isinstance(ctrl, CompensatorController):
-        Af, Bf, Cf, Df = rate_filter_discrete(ctrl.p)
-        Kp, Kr = float(ctrl.p.Kp), float(ctrl.p.Kr)
-        xf = np.zeros((2, B))
-    else:  # pragma: no cover - make_controller knows two kinds
-        raise ParameterError(f"controller {type(ctrl).__name__}: not supported by the batch")
+    # ---- controller, designed once on the nominal (or design) model: its linear form --
+    law = sc.law()
+    limit = float(law.limit_rad)
+    form = law.form
+    L, dv, M, N, E = form.L, form.d, form.M, form.N, form.E
+    z = np.repeat(np.asarray(law.state(), float)[:, None], B, axis=1)    # its rest state
+    NB = np.repeat(N[:, None], B, axis=1)
+    E_used = bool(np.any(E))
 
     # ---- plant: shared actuator and sensor lifted over a tick, per-run body ----------
     act = Actuator(sc.actuator)
-    Pa, Ga0, Ga1 = act.block.matrices(dt_ns)
+    Pa, Ga0, Ga1, Ca, Da = act.step_matrices(dt_ns)
     na = Pa.shape[0]
     offs = _delay_offsets(P, dt_ns, Ts_ns, act.delay.delay_ns)
     R = max(offs) + 1
-    A_lift = [_lift_actuator(Pa, Ga0, Ga1, act.block.ss.C[0], float(act.block.ss.D[0, 0]),
-                             offs, R, slot) for slot in range(R)]
+    A_lift = [_lift_actuator(Pa, Ga0, Ga1, Ca, Da, offs, R, slot) for slot in range(R)]
     sens = RateSensor(sc.sensor)
-    Ps, Gs0, Gs1 = sens.block.matrices(dt_ns)
+    Ps, Gs0, Gs1, Cs, Ds = sens.step_matrices(dt_ns)
     ns = Ps.shape[0]
-    S_lift = _lift_sensor(Ps, Gs0, Gs1, sens.block.ss.C, sens.block.ss.D[:, 0], P)
+    S_lift = _lift_sensor(Ps, Gs0, Gs1, Cs, Ds, P)
     S_x, S_r = S_lift[:, :ns].copy(), S_lift[:, ns:].copy()
     Wb, W2 = _body_matrices(sc, a, d, dt_ns)
     nq = Wb.shape[0] - 1
@@ -317,20 +303,19 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     setup_s = time.perf_counter() - t_start
     for k in range(n):
         # 2-3: reference and the controller's command, limited to the fin limit
-        if is_dmpc:
-            u = Kd * (w_k[k] - pitch_m) + L @ z
-        else:
-            u = Kp * (w_k[k] - pitch_m) - Kr * (Cf @ xf + Df * rate_m)
+        w = w_k[k]
+        u = L @ z
+        u += dv[0] * w + dv[1] * pitch_m + dv[2] * rate_m
         total = u.sum()
-        if total != total:                                   # a NaN in some run
+        if total - total != 0.0:                             # a NaN or inf in some run
             raise ValueError(f"controller input is not finite in run(s) "
-                             f"{np.flatnonzero(np.isnan(u))[:5].tolist()} at t = {k * loop.Ts_s:g} s")
-        np.clip(u, -limit, limit, out=u)
-        if is_dmpc:
-            z = M @ z
-            z += NB * u
-        else:
-            xf = Af @ xf + Bf[:, None] * rate_m
+                             f"{np.flatnonzero(~np.isfinite(u))[:5].tolist()} at t = {k * timing.Ts_s:g} s")
+        clamp_fin_array(u, limit)
+        zn = M @ z
+        zn += NB * u
+        if E_used:
+            zn += np.outer(E[:, 0], np.full(B, w)) + np.outer(E[:, 1], pitch_m) + np.outer(E[:, 2], rate_m)
+        z = zn
         # 4: the delay line takes u(k)
         slot = k % R
         q[na + slot] = u
@@ -362,6 +347,6 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     res = {f: out.get(f) for f in FIELDS}
     if "ref_rad" in fields:
         res["ref_rad"] = np.broadcast_to(w_k.astype(dtype), (B, n))
-    return BatchResult(t_s=t_s, **res, Ts_s=loop.Ts_s, limit_rad=limit, CLalpha_factors=a,
+    return BatchResult(t_s=t_s, **res, Ts_s=timing.Ts_s, limit_rad=limit, CLalpha_factors=a,
                        CLdelta_factors=d, controller=loop.controller,
                        wall_s=time.perf_counter() - t_start, setup_s=setup_s)

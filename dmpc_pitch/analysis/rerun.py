@@ -7,7 +7,7 @@
 Feeds a recording's telemetry (each Imu sample: its stamp, the pitch from the
 orientation and the rate, REP-103 signs undone) and the reference into a controller built
 from the core blocks, exactly as the controller node builds it (the same YAML files and
-``NODE:NAME:=VALUE``-style overrides, ``nodes.node_params``), and compares its commands
+``NAME:=VALUE`` overrides of the controller node, ``config.build``), and compares its commands
 with the recorded /fin/command, sample by sample. No ROS. It is open loop: the recorded
 pitch does not respond to the re-run's commands, so the comparison says what the
 controller would have commanded on the recorded states, not how the flight would have
@@ -28,28 +28,26 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.log import LogError, read_log, signal
-from .errors import BagError
-
-CONTROLLER_NODE = {"dmpc": "controller", "compensator": "compensator"}
+from ..config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG
+from .log import LogError, read_log, signal
+from .report import AnalysisOptions, sample_times
 
 
 def build(controller: str, config: list[str] | None, params: dict):
-    """The law of a controller node's configuration (``nodes.node_params.scenario``)."""
+    """(law, Scenario) of a controller node's configuration, as the node builds it."""
+    from ..config.build import law_from_config, scenario_from_configs
+    from ..config.loading import loop_configs
+    from ..config.paths import resolve_config
     from ..core.params import ParameterError
-    from ..launcher import DEFAULT_CONFIG, resolve_config
-    from ..nodes import node_params as npar
 
     exe = CONTROLLER_NODE[controller]
     try:
-        files = [str(resolve_config(c)) for c in (config or [DEFAULT_CONFIG[controller]])]
-        loaded = npar.load_yaml_files(files)
-        nodes = ("plant", "actuator", "sensor", exe, "reference")
-        cfgs = {n: npar.validate(n, npar.node_values(loaded, n, params if n == exe else None))
-                for n in nodes}
-        sc, law = npar.scenario(cfgs, exe)
+        files = [resolve_config(c) for c in (config or [DEFAULT_CONFIG[controller]])]
+        cfgs = loop_configs(files, controller, {exe: params} if params else None)
+        sc = scenario_from_configs(cfgs, exe)
+        law = law_from_config(cfgs[exe])
     except (ParameterError, OSError, ValueError) as exc:
-        raise BagError(str(exc)) from None
+        raise LogError(str(exc)) from None
     return law, sc
 
 
@@ -74,8 +72,7 @@ def rerun(path: Path | str, controller: str | None = None, config: list[str] | N
           params: dict | None = None, imu: str = "/imu", reference: str = "/pitch/reference:data",
           command: str = "/fin/command:data") -> tuple[dict, dict]:
     """``(numbers, arrays)`` of the open-loop re-run (see module doc)."""
-    from ..analysis import metrics
-    from ..analysis.report import AnalysisOptions, sample_times
+    from . import metrics
 
     path = Path(path)
     ref_topic, cmd_topic = reference.partition(":")[0], command.partition(":")[0]
@@ -83,7 +80,7 @@ def rerun(path: Path | str, controller: str | None = None, config: list[str] | N
     guessed = recorded_controller(path)
     controller = controller or guessed or "dmpc"
     if controller not in CONTROLLER_NODE:
-        raise BagError(f"controller = {controller!r}: expected 'dmpc' or 'compensator'")
+        raise LogError(f"controller = {controller!r}: expected 'dmpc' or 'compensator'")
     law, sc = build(controller, config, dict(params or {}))
     t_imu, pitch = signal(log, f"{imu}:pitch")
     _, rate = signal(log, f"{imu}:rate")
@@ -110,7 +107,7 @@ def rerun(path: Path | str, controller: str | None = None, config: list[str] | N
     i_ref = np.searchsorted(t_ref, t_used, side="right") - 1
     for k in range(t_imu.size):
         w_k[k] = w[i_ref[k]] if i_ref[k] >= 0 else 0.0
-        u_new[k] = law.control(int(t_imu[k]), float(w_k[k]), float(pitch[k]), float(rate[k]))
+        u_new[k] = law.step(int(t_imu[k]), float(w_k[k]), float(pitch[k]), float(rate[k]))
     u_old = np.where(has, u_rec[np.minimum(j, u_rec.size - 1)], np.nan)
     d = (u_new - u_old)[has]
     t_s = (t_imu - t_imu[0]) / 1e9
@@ -150,14 +147,14 @@ def plot(num: dict, arr: dict, png: Path) -> None:
 
 
 def _params(items: list[str]) -> dict:
+    from ..config.sources import parse_value
+
     out = {}
     for it in items or []:
         name, sep, value = it.partition(":=")
         if not sep:
-            raise BagError(f"--param {it!r}: expected NAME:=VALUE (a parameter of the controller node)")
-        import yaml
-
-        out[name] = yaml.safe_load(value)
+            raise LogError(f"--param {it!r}: expected NAME:=VALUE (a parameter of the controller node)")
+        out[name] = parse_value(value)
     return out
 
 
@@ -177,11 +174,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"rerun_{Path(args.recording).stem}"
     try:
-        if not Path(args.recording).is_file():
-            raise BagError(f"{args.recording}: no such file")
+        if not Path(args.recording).exists():
+            raise LogError(f"{args.recording}: no such file")
         num, arr = rerun(args.recording, args.controller, args.config, _params(args.param),
                          args.imu, args.reference, args.command)
-    except (BagError, LogError) as exc:
+    except LogError as exc:
         print(f"rerun: {exc}", file=sys.stderr)
         return 1
     out.mkdir(parents=True, exist_ok=True)

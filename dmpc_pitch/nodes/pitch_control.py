@@ -1,16 +1,17 @@
-"""The node shape both controllers share: Imu + reference in, fin command out.
+"""The node both controllers are: Imu + reference in, fin command out, health out.
 
 The command for sample k is computed when Imu sample k arrives (no timer period of
-delay): ``on_imu`` -> ``supervision.imu_sample`` (message -> numbers) -> the core
-Supervisor (telemetry validation, reference limits, the law's ``control(t_ns, ref, pitch,
-rate)``, final clamp; docs/telemetry.md) -> /fin/command. The 100 Hz timer is the
-watchdog: in real time it publishes the safe command when no valid Imu came for
-``safety.watchdog_periods`` periods (missed ticks are counted too). Health goes to
+delay): ``on_imu`` -> ``msgs.imu_sample`` (message -> numbers) -> the core Supervisor
+(telemetry validation, reference limits, the law, final clamp; docs/telemetry.md) ->
+/fin/command. The law is any ``core.laws.ControlLaw`` built from the node's
+configuration (``config.build.law_from_config``); run-time changes of its parameters go
+to ``law.retune``. The period timer is the watchdog: in real time it publishes the safe
+command when no valid Imu came for ``safety.watchdog_periods`` periods. Health goes to
 /diagnostics every ``safety.diagnostics_period_s``.
 
-- sim-time: the reference for sample k is the k-th reference message; a sample waits
-  until both are in. Exactly one command is published per Imu sample (a refused sample
-  gives the previous command), so the actuator's k-th command is u(k).
+- sim-time: the reference for sample k is the k-th reference message
+  (``timing.lockstep.SamplePairing``); exactly one command is published per Imu sample
+  (a refused sample gives the previous command), so the actuator's k-th command is u(k).
 - real time: the latest reference received is used.
 """
 
@@ -22,50 +23,31 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
-from ..core.params import ActuatorParams
+from ..config.build import law_from_config, law_params
+from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..core.supervisor import Supervisor
-from ..core.telemetry import ImuSample
+from ..timing.lockstep import SamplePairing
 from .base import GraphNode, publisher_qos
-from .node_params import SAFETY, TELEMETRY
-from .supervision import diagnostic_array, imu_sample
+from .msgs import diagnostic_array, imu_sample
 
 
-class ControlNode(GraphNode):
-    """Subclasses set ``self.law`` (``control(t_ns, ref, pitch, rate) -> command``).
+class PitchControlNode(GraphNode):
+    """A controller node: the law of its configuration inside the core Supervisor."""
 
-    Issue 5 (docs/telemetry.md): every sample goes through the core Supervisor
-    (telemetry validation, reference limits, watchdog, recovery, final clamp); its health
-    is published on /diagnostics.
-    """
-
-    @property
-    def law(self):
-        return self.sup.law if self.sup is not None else None
-
-    @law.setter
-    def law(self, value) -> None:
-        if self.sup is None:
-            self.sup = Supervisor(value, self.config[ActuatorParams].limit_rad, self.Ts_ns * 1e-9,
-                                  self.config[SAFETY], self.config[TELEMETRY])
-        else:
-            self.sup.law = value
-
-    def __init__(self, spec_name: str):
-        self.sup: Supervisor | None = None
-        super().__init__(spec_name)
-        self.Ts_ns = self.graph.Ts_ns
+    def __init__(self, kind: str, args: list[str]):
+        super().__init__(kind, args)
+        self.Ts_ns = self.timing.Ts_ns
+        self.sup = Supervisor(law_from_config(self.config), self.config[FIN_LIMIT].limit_rad,
+                              self.timing.Ts_s, self.config[SAFETY], self.config[TELEMETRY])
         self.pub = self.loop_publisher(Float64, "command")
         self.msg = Float64()
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
-        self.ref_rad = 0.0
-        self.refs: dict[int, float] = {}          # sim-time: k -> w(t_k)
-        self.n_refs = 0
-        self.imus: dict[int, ImuSample] = {}
-        self.next_k = 0
+        self.pairing = SamplePairing(lambda stamp_ns: stamp_ns // self.Ts_ns)
         self.command_rad = 0.0
         self.last_stamp_ns = None
         self.last_arrival_ns = None
+        self.sub_fins = None
         if not self.sim:                                  # a restart takes over from the fins
             self.sub_fins = self.loop_subscription(Float64, "deflection", self.on_deflection)
         if self.config[TELEMETRY].pitch_source == "topic":
@@ -78,14 +60,23 @@ class ControlNode(GraphNode):
             self.diag_timer = self.create_timer(diag_s, self.publish_diagnostics)
         self.timer = self.aligned_timer(self.Ts_ns, self.on_tick)
 
+    @property
+    def law(self):
+        return self.sup.law
+
+    # -- parameters ----------------------------------------------------------------------
+    def apply_runtime(self, new: NodeConfig, changes: dict) -> None:
+        """Run-time tuning: the law takes its new parameters, keeping its state."""
+        self.law.retune(law_params(new))
+        self.get_logger().info(f"retuned at run time: {', '.join(f'{k} = {v}' for k, v in changes.items())}")
+
     # -- inputs --------------------------------------------------------------------------
     def on_reference(self, msg: Float64) -> None:
         if self.sim:
-            self.refs[self.n_refs] = msg.data
-            self.n_refs += 1
+            self.pairing.add_reference(msg.data)
             self.run_ready()
         else:
-            self.ref_rad = msg.data
+            self.sup.set_reference(msg.data)
 
     def on_deflection(self, msg: Float64) -> None:
         """Real time, until the first command: fins away from 0 mean another controller
@@ -104,26 +95,24 @@ class ControlNode(GraphNode):
         self.last_stamp_ns = t_ns
         if not self.sim:
             self.last_arrival_ns = time.monotonic_ns()
-            self.compute(tel, self.ref_rad, msg)
+            self.compute(tel, msg)
             return
-        k, off = divmod(t_ns, self.Ts_ns)
-        if off:
+        if t_ns % self.Ts_ns:
             self.get_logger().warning(f"Imu stamp {t_ns} ns is not on the Ts grid",
                                       throttle_duration_sec=1.0)
-        self.imus[k] = tel
+        self.pairing.add_sample(t_ns, tel)
         self.run_ready()
 
     def run_ready(self) -> None:
-        """sim-time: compute every sample whose Imu and reference are both in, in order."""
-        while self.next_k in self.imus and self.next_k in self.refs:
-            k = self.next_k
-            self.compute(self.imus.pop(k), self.refs.pop(k), None)
-            self.next_k += 1
+        """sim-time: compute every sample whose reference is in, in order."""
+        for tel, ref in self.pairing.ready():
+            if ref is not None:
+                self.sup.set_reference(ref)
+            self.compute(tel, None)
 
     # -- the law -------------------------------------------------------------------------
-    def compute(self, tel: ImuSample, ref_rad: float, msg: Imu | None) -> None:
+    def compute(self, tel, msg: Imu | None) -> None:
         sup = self.sup
-        sup.set_reference(ref_rad)
         self.command_rad = sup.on_imu(tel, self.now_ns())   # refused: the previous command
         if sup.last_reason is not None:
             self.stats.count("refused_samples")

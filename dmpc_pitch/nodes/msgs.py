@@ -1,4 +1,4 @@
-"""sensor_msgs/Imu <-> numbers (docs/topics.md, "The Imu message").
+"""Messages <-> numbers: sensor_msgs/Imu and diagnostic_msgs/DiagnosticArray (translation only).
 
 Sensor side (``ImuWriter``): REP-103 body FLU, so the paper's nose-up pitch rate Q is
 ``angular_velocity.y = -Q`` and the paper's Theta is a rotation of ``-Theta`` about +y,
@@ -8,27 +8,19 @@ Roll and yaw (and their rates) are zero by the longitudinal model and reported w
 same variance as pitch. Linear acceleration is not produced: its covariance element 0
 is -1 (Imu.msg: "no estimate"), the rest zero.
 
-Controller side (``ImuReader``): the inverse, with a finite check. It is the one place
-where a message becomes (stamp, Theta, Q); issue 5 replaces it with the core
-TelemetryFilter (axis / sign parameters, validation).
+Controller side (``imu_sample``): the fields the core TelemetryFilter validates, as plain
+numbers; ``diagnostic_array``: the Supervisor's Health as a DiagnosticArray.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Imu
 
-
-class TelemetryError(ValueError):
-    """An Imu sample that cannot be used; the text is the reason."""
-
-
-class Telemetry(NamedTuple):
-    t_ns: int
-    pitch_rad: float      # paper sign, nose-up positive
-    rate_rad_s: float     # paper sign, nose-up positive
+from ..core.supervisor import Health
+from ..core.telemetry import ImuSample
 
 
 def stamp_ns(stamp) -> int:
@@ -58,16 +50,28 @@ class ImuWriter:
         return m
 
 
-class ImuReader:
-    """Imu -> Telemetry (REP-103 to paper signs), refusing non-finite samples."""
+def imu_sample(msg) -> ImuSample:
+    """The fields of an Imu that the telemetry rules read; stamp in integer ns."""
+    q, w, h = msg.orientation, msg.angular_velocity, msg.header
+    return ImuSample(stamp_ns=h.stamp.sec * 1_000_000_000 + h.stamp.nanosec, frame_id=h.frame_id,
+                     qx=q.x, qy=q.y, qz=q.z, qw=q.w, orientation_cov0=msg.orientation_covariance[0],
+                     wx_rad_s=w.x, wy_rad_s=w.y, wz_rad_s=w.z,
+                     rate_cov0=msg.angular_velocity_covariance[0])
 
-    def read(self, msg: Imu) -> Telemetry:
-        q = msg.orientation
-        w = msg.angular_velocity
-        values = (q.x, q.y, q.z, q.w, w.y)
-        if not all(math.isfinite(v) for v in values):
-            raise TelemetryError("non-finite value in orientation or angular_velocity")
-        # ZYX (yaw, pitch, roll) middle angle: rotation about +y
-        s = 2.0 * (q.w * q.y - q.z * q.x)
-        pitch_y = math.asin(max(-1.0, min(1.0, s)))
-        return Telemetry(stamp_ns(msg.header.stamp), -pitch_y, -w.y)
+
+def _text(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def diagnostic_array(health: Health, name: str, hardware_id: str, stamp) -> DiagnosticArray:
+    """One DiagnosticStatus named ``name`` with every counter of the health report."""
+    status = DiagnosticStatus()
+    status.level = bytes([health.level])
+    status.name = name
+    status.hardware_id = hardware_id
+    status.message = health.message
+    status.values = [KeyValue(key=k, value=_text(v)) for k, v in health.values.items()]
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp
+    arr.status = [status]
+    return arr

@@ -1,0 +1,160 @@
+"""The one linear form both control laws share, and its fast step.
+
+Up to the fin limit the DMPC (eq. (19)-(20)) and the compensator (eq. (23)-(24)) are
+linear systems from the sample v = [w, yp, q] (reference, measured pitch, measured rate)
+to the fin command u:
+
+    u_law = L z + d . v          (then limited: u = clamp(u_law), ``core.limits``)
+    z+    = M z + N u + E v      (the state sees the limited, applied input)
+
+- DMPC (``core.dmpc.linear_form``): z = [xm1; delayed-model state; past inputs],
+  d = [Kd, -Kd, 0], E = 0: the models are driven by u only.
+- compensator (``core.compensator.linear_form``): z = the rate filter's state, N = 0,
+  d = [Kp, -Kp, -Kr Df], E drives the filter with q.
+
+One form, many users: the laws' step (a straight-line kernel compiled from it), the
+batch simulator (the same matrices over many runs), the margin analysis (the
+controller as a state-space system) and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .limits import check_limit
+
+
+class LawInputError(ValueError):
+    """A control law was given a non-finite input (reference, pitch or rate)."""
+
+
+@dataclass(frozen=True)
+class LinearForm:
+    """u_law = L z + d . v,  z+ = M z + N u + E v  with v = [w, yp, q] (module doc)."""
+
+    L: np.ndarray        # (p,)
+    d: np.ndarray        # (3,)
+    M: np.ndarray        # (p, p)
+    N: np.ndarray        # (p,)
+    E: np.ndarray        # (p, 3)
+    Ts_s: float
+
+    @property
+    def p(self) -> int:
+        return int(self.L.size)
+
+    def rest_state(self, u_rad: float, v=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """The state at rest for a constant applied input u and constant inputs v:
+        z = (I - M)^-1 (N u + E v). M must have no eigenvalue at 1 (both laws: stable)."""
+        rhs = self.N * float(u_rad) + self.E @ np.asarray(v, float)
+        if not np.any(rhs):
+            return np.zeros(self.p)
+        return np.linalg.solve(np.eye(self.p) - self.M, rhs)
+
+    def state_space(self):
+        """(A, B, C, D) of the unlimited law from v = [w, yp, q] to u (margins, tests):
+        z+ = (M + N L) z + (N d + E) v,  u = L z + d v."""
+        A = self.M + np.outer(self.N, self.L)
+        B = np.outer(self.N, self.d) + self.E
+        return A, B, self.L[None, :].copy(), self.d[None, :].copy()
+
+
+def _compile_kernel(f: LinearForm, limit_rad: float):
+    """Straight-line float code of the form, zeros skipped: ``kernel(z, w, yp, q) -> u``.
+
+    The law is a fixed linear map plus a clip; unrolling it once at design time into
+    plain float arithmetic makes a step cost about half a microsecond in CPython instead
+    of several numpy calls. A non-finite input raises LawInputError (the law gives no
+    command from it); the limit is the clamp of ``core.limits`` written inline.
+    """
+    limit = float(limit_rad)
+    L, d, N = [float(v) for v in f.L], [float(v) for v in f.d], [float(v) for v in f.N]
+    M = [[float(v) for v in row] for row in f.M]
+    E = [[float(v) for v in row] for row in f.E]
+    p = len(L)
+    lines = ["def kernel(z, w, yp, q):"]
+    if p:
+        lines.append(f"    {', '.join(f'z{i}' for i in range(p))}, = z")
+    if d[0] != 0.0 and d[1] == -d[0]:                 # the DMPC's Kd (w - yp), as eq. (20)
+        terms = [f"{d[0]!r} * (w - yp)"] + ([f"{d[2]!r} * q"] if d[2] != 0.0 else [])
+    else:
+        terms = [f"{d[j]!r} * {v}" for j, v in enumerate(("w", "yp", "q")) if d[j] != 0.0]
+    terms += [f"{L[i]!r} * z{i}" for i in range(p) if L[i] != 0.0]
+    lines += [
+        "    u = " + (" + ".join(terms) if terms else "0.0"),
+        "    if u - u != 0.0:",                        # NaN or inf (w, yp, q or the state)
+        "        raise LawInputError('control law input is not finite (w, yp, q)')",
+        f"    if u > {limit!r}:",
+        f"        u = {limit!r}",
+        f"    elif u < {-limit!r}:",
+        f"        u = {-limit!r}",
+    ]
+    for i in range(p):
+        terms = [f"{M[i][j]!r} * z{j}" for j in range(p) if M[i][j] != 0.0]
+        if N[i] != 0.0:
+            terms.append("u" if N[i] == 1.0 else f"{N[i]!r} * u")
+        terms += [f"{E[i][j]!r} * {v}" for j, v in enumerate(("w", "yp", "q")) if E[i][j] != 0.0]
+        lines.append(f"    z[{i}] = " + (" + ".join(terms) if terms else "0.0"))
+    lines.append("    return u")
+    scope: dict = {"LawInputError": LawInputError}
+    exec(compile("\n".join(lines), "<control-law-kernel>", "exec"), scope)  # noqa: S102
+    return scope["kernel"]
+
+
+class LinearLaw:
+    """A control law given by its LinearForm: step, applied input, bumpless restart.
+
+    ``step(t_ns, ref_rad, pitch_rad, rate_rad_s) -> u_rad`` runs one sample (the time
+    is accepted for the common block shape; the law is designed for a fixed Ts and the
+    caller runs it once per Ts). ``applied(u)`` tells it the input actually applied
+    after the last step, ``restart(u, pitch, rate)`` puts it at rest for a constant
+    past input. Subclasses (``DMPC``, ``Compensator``) add the design and ``retune``.
+    """
+
+    def __init__(self, form: LinearForm, limit_rad: float):
+        self.limit_rad = check_limit(limit_rad)
+        self._set_form(form)
+        self.restart(0.0)
+
+    def _set_form(self, form: LinearForm) -> None:
+        """A new form with the same state layout (run-time retuning keeps the state)."""
+        self.form = form
+        self._N = [float(v) for v in form.N]
+        self._kernel = _compile_kernel(form, self.limit_rad)
+
+    @property
+    def Ts_s(self) -> float:
+        return self.form.Ts_s
+
+    def step(self, t_ns: int, ref_rad: float, pitch_rad: float, rate_rad_s: float) -> float:
+        """One sample -> the limited command u(k) [rad]; LawInputError on a non-finite input."""
+        u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s)
+        self.u_rad = u
+        return u
+
+    def applied(self, u_rad: float) -> None:
+        """The input applied at the last step was ``u_rad``, not the law's command (a
+        limit downstream, a held or slewed command): the state is made to have seen it.
+        The update is linear in u, so the correction is N (u_applied - u_law)."""
+        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad)
+        du = u - self.u_rad
+        if du != 0.0 and math.isfinite(du):
+            self._z = [z + n * du for z, n in zip(self._z, self._N, strict=True)]
+            self.u_rad = u
+
+    def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
+        """Bumpless re-initialisation: the state at rest for a constant past applied
+        input ``u_rad`` and constant measurements (DMPC: models at the equilibrium of u,
+        the input history full of it; compensator: the rate filter at rest for the rate)."""
+        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad) if math.isfinite(u_rad) else 0.0
+        v = (0.0, pitch_rad if math.isfinite(pitch_rad) else 0.0,
+             rate_rad_s if math.isfinite(rate_rad_s) else 0.0)
+        self._z = [float(x) for x in self.form.rest_state(u, v)]
+        self.u_rad = u
+
+    def state(self) -> list[float]:
+        """A copy of the state z (layout of the form)."""
+        return list(self._z)

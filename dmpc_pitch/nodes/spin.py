@@ -1,0 +1,154 @@
+"""How a node waits for work: a lean wait-set loop, or one of rclpy's executors.
+
+``executor`` parameter (docs/latency.md has what each costs):
+
+- ``waitset`` (default): ``WaitSetLoop``, one rcl wait set over the node's entities,
+  rebuilt only when they change; every message a ready subscription holds is taken at
+  once and handed to its callback, timers and services (the parameter services) are
+  served the same way. No task machinery, no per-wake generator.
+- ``events``: rclpy's EventsExecutor, driven by ``spin_once`` (its ``spin()`` hangs).
+- ``single``: rclpy's SingleThreadedExecutor.
+
+All three run the node's callbacks in this thread, one at a time, so the nodes need no
+locks; the choice changes only what the middleware costs.
+"""
+
+from __future__ import annotations
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+from ..config.schema import EXECUTORS
+
+
+class WaitSetLoop:
+    """A minimal single-node executor (module doc): ``spin_once(timeout_sec)``, ``shutdown()``."""
+
+    def __init__(self, node):
+        self.node = node
+        self._ws = None
+        self._counts = None
+
+    def add_node(self, node) -> None:            # executor interface
+        if node is not self.node:
+            raise ValueError("WaitSetLoop runs one node")
+
+    def _wait_set(self, subs, guards, timers, clients, services, n_events):
+        counts = (len(subs), len(guards), len(timers), len(clients), len(services), n_events)
+        if counts != self._counts:
+            ctx = self.node.context
+            with ctx.handle:
+                self._ws = _rclpy.WaitSet(*counts, ctx.handle)
+            self._counts = counts
+        return self._ws
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        node = self.node
+        ctx = node.context
+        if not ctx.ok():
+            raise ExternalShutdownException()
+        subs, timers, services = list(node.subscriptions), list(node.timers), list(node.services)
+        guards, clients, waitables = list(node.guards), list(node.clients), list(node.waitables)
+        n_events = sum(w.get_num_entities().num_events for w in waitables)
+        ws = self._wait_set(subs, guards, timers, clients, services, n_events)
+        timeout_ns = -1 if timeout_sec is None else int(timeout_sec * 1e9)
+        ws.clear_entities()
+        try:
+            with ctx.handle:
+                for s in subs:
+                    with s.handle:
+                        ws.add_subscription(s.handle)
+                for g in guards:
+                    with g.handle:
+                        ws.add_guard_condition(g.handle)
+                for t in timers:
+                    with t.handle:
+                        ws.add_timer(t.handle)
+                for c in clients:
+                    with c.handle:
+                        ws.add_client(c.handle)
+                for s in services:
+                    with s.handle:
+                        ws.add_service(s.handle)
+                for w in waitables:
+                    with w:
+                        w.add_to_wait_set(ws)
+                ws.wait(timeout_ns)
+            ready_subs = set(ws.get_ready_entities("subscription"))
+            ready_timers = set(ws.get_ready_entities("timer"))
+            ready_services = set(ws.get_ready_entities("service"))
+            ready_guards = set(ws.get_ready_entities("guard_condition"))
+            ready_waitables = [w for w in waitables if w.is_ready(ws)]
+        except InvalidHandle:          # an entity went away while waiting: next round
+            self._counts = None
+            return
+        finally:
+            ws.clear_entities()
+        if not ctx.ok():
+            raise ExternalShutdownException()
+        for t in timers:
+            try:
+                if t.handle.pointer in ready_timers and t.handle.is_timer_ready():
+                    with t.handle:
+                        t.handle.call_timer()
+                    t.callback()
+            except InvalidHandle:
+                pass
+        for s in subs:
+            try:
+                if s.handle.pointer in ready_subs:
+                    self._take_all(s)
+            except InvalidHandle:
+                pass
+        for g in guards:
+            if g.handle.pointer in ready_guards and g.callback is not None:
+                g.callback()
+        for s in services:
+            try:
+                if s.handle.pointer in ready_services:
+                    with s.handle:
+                        taken = s.handle.service_take_request(s.srv_type.Request)
+                    if taken is not None and taken[1] is not None:
+                        request, header = taken
+                        s.send_response(s.callback(request, s.srv_type.Response()), header)
+            except InvalidHandle:
+                pass
+        for w in ready_waitables:
+            coro = w.execute(w.take_data())
+            try:
+                coro.send(None)
+            except StopIteration:
+                pass
+
+    @staticmethod
+    def _take_all(sub) -> None:
+        """Every message the subscription holds, each to its (message-only) callback, in order."""
+        take, mt, raw, cb = sub.handle.take_message, sub.msg_type, sub.raw, sub.callback
+        while True:
+            with sub.handle:
+                taken = take(mt, raw)
+            if taken is None:
+                return
+            cb(taken[0])
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        self._ws = None
+        return True
+
+
+def make_spinner(kind: str, node):
+    """The waiting strategy ``kind`` (EXECUTORS) with ``node`` added."""
+    if kind == "waitset":
+        loop = WaitSetLoop(node)
+    elif kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        loop = EventsExecutor()
+        loop.add_node(node)
+    elif kind == "single":
+        loop = SingleThreadedExecutor()
+        loop.add_node(node)
+    else:
+        raise ValueError(f"executor = {kind!r}: expected one of {', '.join(EXECUTORS)}")
+    return loop

@@ -1,0 +1,98 @@
+"""The layers of docs/architecture.md: what may import what, and no private reaches."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "dmpc_pitch"
+
+#: layer -> the package's layers it may import (besides itself); docs/architecture.md
+ALLOWED = {
+    "core": set(),
+    "config": {"core"},
+    "timing": {"core"},
+    "sim": {"core", "config"},
+    "analysis": {"core", "config", "timing", "sim"},
+    "nodes": {"core", "config", "timing"},
+    "bag": {"core", "config", "timing", "analysis", "nodes"},
+    "repro": {"core", "config", "sim", "analysis"},
+}
+TOOLS = {"bench", "<top>"}          # cli.py, launcher.py, demo.py, bench_cli.py, bench/: anything
+ROS = ("rclpy", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs", "rcl_interfaces",
+       "builtin_interfaces")
+
+
+def modules():
+    for path in sorted(PKG.rglob("*.py")):
+        rel = path.relative_to(PKG)
+        layer = rel.parts[0] if len(rel.parts) > 1 else "<top>"
+        yield path, layer, ast.parse(path.read_text())
+
+
+def package_imports(path: Path, tree) -> list[tuple[int, str]]:
+    """(line, imported dmpc_pitch subpackage or module) of every import of the package."""
+    out = []
+    rel_parts = path.relative_to(PKG).parts
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:                                   # relative: resolve against the file
+                base = list(rel_parts[:-1])[: len(rel_parts) - node.level]
+                target = base + (node.module.split(".") if node.module else [])
+            elif node.module and node.module.startswith("dmpc_pitch"):
+                target = node.module.split(".")[1:]
+            else:
+                continue
+            names = [a.name for a in node.names]
+            out.append((node.lineno, target[0] if target else names[0]))
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("dmpc_pitch."):
+                    out.append((node.lineno, a.name.split(".")[1]))
+    return out
+
+
+def layer_of(name: str) -> str:
+    return name if name in ALLOWED or name == "bench" else "<top>"
+
+
+def test_no_upward_or_sideways_imports():
+    bad = []
+    for path, layer, tree in modules():
+        if layer in TOOLS:
+            continue
+        for line, target in package_imports(path, tree):
+            t = layer_of(target.removesuffix(".py"))
+            if t != layer and t not in ALLOWED[layer]:
+                bad.append(f"{path.relative_to(ROOT)}:{line}: {layer} imports {target}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("layer", ["core", "config", "timing", "sim", "analysis", "repro"])
+def test_ros_free_layers_never_import_ros(layer):
+    bad = []
+    for path, lay, tree in modules():
+        if lay != layer:
+            continue
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            bad += [f"{path.relative_to(ROOT)}:{node.lineno}: {n}" for n in names if n.split(".")[0] in ROS]
+    assert not bad, "\n".join(bad)
+
+
+def test_no_private_attribute_of_another_object_is_read():
+    """``x._name`` only on self / cls (rclpy's own objects excepted where its API has no
+    public way: none are read here)."""
+    bad = []
+    for path, _layer, tree in modules():
+        for node in ast.walk(tree):
+            private = node.attr.startswith("_") and not node.attr.startswith("__") \
+                if isinstance(node, ast.Attribute) else False
+            if private:
+                v = node.value
+                if isinstance(v, ast.Name) and v.id in ("self", "cls", "os", "sys"):
+                    continue                                 # own attributes; os._exit
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: .{node.attr}")
+    assert not bad, "\n".join(bad)
