@@ -25,7 +25,7 @@ NODES = _node_entry_points()
 TOOLS = {
     "dmpc-pitch": "dmpc_pitch.cli:main",
     "launch_loop": "dmpc_pitch.launcher:main",
-    "analyze": "dmpc_pitch.analysis.report:main",
+    "analyze": "dmpc_pitch.cli:analyze",
 }
 
 setup(

@@ -24,6 +24,13 @@ VERBS = {
 }
 
 
+def verb_main(module_name: str, argv: list[str] | None = None) -> int:
+    """Run the verb whose module is ``module_name`` with ``argv`` (a module's own ``main``,
+    ``python -m <module>``: the same parser as ``dmpc-pitch <verb>``)."""
+    verb = next(v for v, (m, _) in VERBS.items() if m == module_name)
+    return main([verb, *(sys.argv[1:] if argv is None else argv)])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dmpc-pitch", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="verb", metavar="verb")
@@ -45,3 +52,8 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def analyze() -> int:
+    """The ``analyze`` console script: ``dmpc-pitch analyze``."""
+    return verb_main("dmpc_pitch.analysis.report")

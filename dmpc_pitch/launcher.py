@@ -386,9 +386,9 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="launch_loop", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    from .cli import verb_main
+
+    return verb_main("dmpc_pitch.launcher", argv)
 
 
 if __name__ == "__main__":

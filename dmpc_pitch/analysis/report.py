@@ -555,13 +555,3 @@ def run(args: argparse.Namespace) -> int:
               f"dropped {num['recording']['dropped_by_sequence']}")
     print(f"wrote {r['report']}, {r['json']} and {len(r['images'])} plots")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="analyze", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

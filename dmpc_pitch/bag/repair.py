@@ -202,13 +202,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"{r['written']}: complete, {r['messages']} messages kept; {r['dropped_tail_bytes']} bytes "
           f"after the last intact record dropped ({r['stopped_because']})")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="finish-bag", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -87,13 +87,3 @@ def run(args: argparse.Namespace) -> int:
         raise
     shutil.rmtree(work, ignore_errors=True)
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="samples", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -294,13 +294,3 @@ def run(args) -> int:
     if path:
         Path(path).write_text(json.dumps(out, indent=1, default=float))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="graph_bench", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

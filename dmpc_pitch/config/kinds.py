@@ -54,6 +54,7 @@ def loop_nodes(law: str) -> list[str]:
 
 
 def entry_points() -> dict[str, str]:
-    """console_scripts of every node: name -> 'dmpc_pitch.nodes.entry:<name>' (which installs
-    the stop handling, then imports ``module`` and runs its ``main``)."""
-    return {k.name: f"dmpc_pitch.nodes.entry:{k.name}" for k in NODE_KINDS.values()}
+    """console_scripts of every node: name -> 'dmpc_pitch.nodes.entry:main' (which knows the
+    kind from the executable's name, installs the stop handling, then imports ``module``
+    and runs its ``main``)."""
+    return dict.fromkeys(NODE_KINDS, "dmpc_pitch.nodes.entry:main")

@@ -1,20 +1,30 @@
-"""The executables' entry points (``ros2 run dmpc_pitch <kind>``): stop handling first.
+"""The executables' entry point (``ros2 run dmpc_pitch <kind>``): stop handling first.
 
-Each entry point installs the stop request (``nodes.stop``) before it imports its node
-module, then runs its ``main``. A stop requested during the imports ends the process
-with status 0 before anything starts.
+Every node executable is this one ``main``; the executable's name says which node kind
+it is (``config.kinds``). It installs the stop request (``nodes.stop``) before it
+imports the node's module (numpy, scipy, rclpy: seconds on a busy machine), then runs
+the module's ``main``. A stop requested during the imports ends the process with status 0
+before anything starts. ``python -m dmpc_pitch.nodes.entry <kind> [args]`` does the same.
 """
 
 from __future__ import annotations
 
 import importlib
 import sys
+from pathlib import Path
 
 from ..config.kinds import NODE_KINDS
 from .stop import stop_request
 
 
-def _run(kind: str) -> int:
+def main() -> int:
+    kind = Path(sys.argv[0]).name
+    if kind not in NODE_KINDS and len(sys.argv) > 1 and sys.argv[1] in NODE_KINDS:
+        kind = sys.argv.pop(1)                       # python -m dmpc_pitch.nodes.entry <kind>
+    if kind not in NODE_KINDS:
+        print(f"dmpc_pitch: executable {kind!r} is not a node of the package "
+              f"(expected one of {', '.join(NODE_KINDS)})", file=sys.stderr)
+        return 2
     stop = stop_request()
     module = importlib.import_module(NODE_KINDS[kind].module)
     if stop.requested:
@@ -22,37 +32,5 @@ def _run(kind: str) -> int:
     return module.main()
 
 
-def plant() -> int:
-    return _run("plant")
-
-
-def actuator() -> int:
-    return _run("actuator")
-
-
-def sensor() -> int:
-    return _run("sensor")
-
-
-def controller() -> int:
-    return _run("controller")
-
-
-def compensator() -> int:
-    return _run("compensator")
-
-
-def reference() -> int:
-    return _run("reference")
-
-
-def recorder() -> int:
-    return _run("recorder")
-
-
-def replay() -> int:
-    return _run("replay")
-
-
 if __name__ == "__main__":
-    sys.exit(_run(sys.argv[1]))
+    sys.exit(main())

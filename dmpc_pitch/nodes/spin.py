@@ -56,21 +56,12 @@ class WaitSetLoop:
         ws.clear_entities()
         try:
             with ctx.handle:
-                for s in subs:
-                    with s.handle:
-                        ws.add_subscription(s.handle)
-                for g in guards:
-                    with g.handle:
-                        ws.add_guard_condition(g.handle)
-                for t in timers:
-                    with t.handle:
-                        ws.add_timer(t.handle)
-                for c in clients:
-                    with c.handle:
-                        ws.add_client(c.handle)
-                for s in services:
-                    with s.handle:
-                        ws.add_service(s.handle)
+                for entities, add in ((subs, ws.add_subscription), (guards, ws.add_guard_condition),
+                                      (timers, ws.add_timer), (clients, ws.add_client),
+                                      (services, ws.add_service)):
+                    for e in entities:
+                        with e.handle:
+                            add(e.handle)
                 for w in waitables:
                     with w:
                         w.add_to_wait_set(ws)
