@@ -48,6 +48,7 @@ sensor:
     omega_rad_s: 169.64600329384882
     zeta: 0.5
     tau_s: 0.0085
+    imu_rate_hz: 100.0
     frame_id: imu_link
     angular_velocity_variance: 3.0e-06
     orientation_variance: 1.0e-06
@@ -88,6 +89,8 @@ controller:
     telemetry.max_stamp_jump_s: 0.1
     telemetry.max_stamp_age_s: 0.0
     telemetry.stamp_resync_count: 5
+    telemetry.min_rate_hz: 60.0
+    telemetry.max_clock_offset_s: 1.0
     telemetry.pitch_topic_timeout_s: 0.1
     safety.ref_min_rad: -0.5
     safety.ref_max_rad: 0.5

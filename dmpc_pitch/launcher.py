@@ -180,8 +180,9 @@ class UsageError(Exception):
 
 def plan(args) -> Plan:
     """Commands, duration and environment of a run; checks the configuration."""
-    from .config.loading import choose_law, loop_configs, parse_param_option
+    from .config.loading import check_lockstep_imu, choose_law, loop_configs, parse_param_option
     from .config.paths import resolve_config
+    from .config.schema import ImuParams
     from .core.params import ParameterError
     from .core.reference import ReferenceParams
 
@@ -219,6 +220,8 @@ def plan(args) -> Plan:
         shared["queue_depth"] = RECORD_QUEUE_DEPTH
     try:
         configs = loop_configs(files, law, overrides, shared)
+        if args.sim_time:
+            check_lockstep_imu(configs["sensor"][ImuParams].imu_rate_hz, configs["plant"].timing.Ts_ns)
     except ParameterError as exc:
         raise UsageError(f"bad parameter: {exc}") from None
     duration = args.duration
@@ -380,9 +383,23 @@ def run(args) -> int:
     left = group.alive()
     if left:
         status, why = 1, f"{why}; still running: {', '.join(left)}"
+    if "recorder" in group.procs:
+        _report_recording(group.procs["recorder"])
     print(f"[run] {why} (t = {progress.sim_t:g} s); logs in {log_dir}",
           file=sys.stderr if status else sys.stdout, flush=True)
     return status
+
+
+def _report_recording(m: Managed) -> None:
+    """The recording's path and the recorder's own summary line (complete, or what is missing)."""
+    text = m.log_path.read_text(errors="replace") if m.log_path.exists() else ""
+    summary = [ln for ln in text.splitlines() if "wrote " in ln and "messages" in ln]
+    started = re.search(r"recording \d+ topics to (\S+)", text)
+    if summary:
+        print(f"[run] recorder: {summary[-1].split('] ', 2)[-1].split(': ', 1)[-1]}", flush=True)
+    elif started:
+        print(f"[run] recording {started.group(1)} (the recorder wrote no summary: "
+              f"dmpc-pitch finish-bag {started.group(1)})", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

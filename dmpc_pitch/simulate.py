@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pitch step [rad] (default 0.1; not with --config)")
     parser.add_argument("--physics-dt", type=float, default=None, metavar="S",
                         help="physics step [s] (default 0.001, or the files' physics rate)")
+    parser.add_argument("--imu-rate", type=float, default=None, metavar="HZ",
+                        help="run the controller node's path (telemetry at this rate through the "
+                             "supervisor, sim.supervised); the physics step must divide its period")
     parser.add_argument("--CLalpha-factor", type=float, default=1.0, help="plant CLalpha factor")
     parser.add_argument("--CLdelta-factor", type=float, default=1.0, help="plant CLdelta factor")
     parser.add_argument("--rho", type=float, default=None, metavar="KG_M3", help="air density")
@@ -87,9 +90,15 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def run(args: argparse.Namespace) -> int:
+    sup = None
     try:
         sc = scenario_from_args(args)
-        r = simulate(sc)
+        if args.imu_rate is None:
+            r = simulate(sc)
+        else:
+            from .sim.supervised import simulate_supervised
+
+            r, sup = simulate_supervised(sc, args.imu_rate)
     except (ParameterError, ValueError, FileNotFoundError) as exc:
         print(f"dmpc-pitch simulate: {exc}", file=sys.stderr)
         return 2
@@ -104,6 +113,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {k:28s} {v:.6g}")
     label = f"rate energy > {metrics.OSCILLATION_CUTOFF_HZ:g} Hz"
     print(f"  {label:28s} {osc:.6g}")
+    if sup is not None:
+        h = sup.health()
+        c = sup.counts
+        print(f"  telemetry {args.imu_rate:g} Hz: law ticks {c['law_ticks']}, held {c['held_ticks']}, "
+              f"samples between ticks {c['between_ticks']}, failsafe ticks {c['failsafe_ticks']}; "
+              f"health {h.level_name}: {h.message}")
     if args.csv:
         cols = r.as_dict()
         np.savetxt(args.csv, np.column_stack(list(cols.values())), delimiter=",",

@@ -259,6 +259,22 @@ def loop_configs(controller: str, config: list[str] | None = None, params: dict 
     return configs(loop_files(controller, config), controller, params)
 
 
+def offline_supervised(controller: str, duration_s: float, config: list[str] | None = None,
+                       params: dict | None = None):
+    """sim.supervised.simulate_supervised (the node's path, the sensor's Imu rate) for the
+    same configuration as ``run_loop``."""
+    from dmpc_pitch.config.build import scenario_from_configs
+    from dmpc_pitch.config.schema import SAFETY, TELEMETRY, ImuParams
+    from dmpc_pitch.sim.supervised import simulate_supervised
+
+    cfgs = loop_configs(controller, config, params)
+    ctl = cfgs[CONTROLLER_EXE[controller]]
+    sc = scenario_from_configs(cfgs, CONTROLLER_EXE[controller])
+    res, _ = simulate_supervised(sc, cfgs["sensor"][ImuParams].imu_rate_hz, duration_s,
+                                 supervisor=ctl[SAFETY], telemetry=ctl[TELEMETRY])
+    return res
+
+
 def offline(controller: str, duration_s: float, config: list[str] | None = None,
             params: dict | None = None):
     """sim.closed_loop.simulate for the same configuration as ``run_loop``."""
@@ -297,8 +313,12 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     # test process that falls behind on a loaded machine still gets every one
     for node in ("plant", "actuator", "sensor", exe, "reference"):
         params.setdefault(node, {}).setdefault("queue_depth", QUEUE_DEPTH)
-    timing = loop_configs(controller, config, params)["plant"].timing
+    from dmpc_pitch.config.schema import ImuParams
+
+    cfgs = loop_configs(controller, config, params)
+    timing = cfgs["plant"].timing
     n = int(round(duration_s * 1e9 / timing.Ts_ns)) + 1
+    n_imu = int(round(duration_s * cfgs["sensor"][ImuParams].imu_rate_hz)) + 1
     n_true = (n - 1) * timing.steps_per_tick + 1
     stats = procs.log_dir / "plant_stats.json"
     params["plant"]["stats_path"] = str(stats)
@@ -318,8 +338,8 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
         rc = procs.wait_exit("plant", timeout)
         wall = time.monotonic() - t0
         assert rc == 0, f"plant exited with {rc}:\n{procs.output('plant')}"
-        wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n, 20.0,
-                 f"{n} commands and Imu samples")
+        wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n_imu, 60.0,
+                 f"{n} commands and {n_imu} Imu samples")
         with contextlib.suppress(AssertionError):     # best effort: what has arrived is a prefix
             wait_for(lambda: obs.count("/pitch/true") >= n_true, 10.0, "the true pitch")
         time.sleep(0.2)

@@ -141,9 +141,10 @@ def test_fuzz_live_controller(procs, tmp_path):
     from hypothesis import strategies as st
     from test_fuzz_core import any_quat, cov0, frame, number
 
-    # one command per Imu (no watchdog commands in between) paces the sender exactly; the
-    # watchdog itself is fuzzed in test_fuzz_core and tested live in the dropout test
-    cfg = overlay(tmp_path, "fuzz", {"controller": {"safety.diagnostics_period_s": 0.2,
+    # the controller's own count of what it saw (/diagnostics every 20 ms: accepted +
+    # rejected) paces the sender; the watchdog itself is fuzzed in test_fuzz_core and
+    # tested live in the dropout test
+    cfg = overlay(tmp_path, "fuzz", {"controller": {"safety.diagnostics_period_s": 0.02,
                                                     "safety.watchdog_periods": 100000,
                                                     "safety.startup_timeout_s": 1000.0}})
     procs.node("controller", "controller", params=[cfg])
@@ -170,6 +171,10 @@ def test_fuzz_live_controller(procs, tmp_path):
             peer.imu_pub.publish(imu_message(fields))
             sent[0] += 1
 
+        def seen() -> int:
+            d = peer.diagnostics[-1][2] if peer.diagnostics else {}
+            return int(d.get("accepted", 0)) + int(d.get("rejected", 0))
+
         @settings(max_examples=400, deadline=None, database=None,
                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                          HealthCheck.large_base_example])
@@ -177,10 +182,9 @@ def test_fuzz_live_controller(procs, tmp_path):
         def fuzz(batch):
             for i in range(0, len(batch), 8):          # the Imu queue (best effort) holds 10
                 chunk = batch[i:i + 8]
-                want = len(peer.commands) + len(chunk)
                 for fields in chunk:
                     send(dict(fields))
-                peer.spin_until(lambda w=want: len(peer.commands) >= w, 5.0)
+                peer.spin_until(lambda: seen() >= sent[0], 5.0)
 
         fuzz()
         peer.spin_for(1.0)
@@ -188,13 +192,15 @@ def test_fuzz_live_controller(procs, tmp_path):
         cmds = np.array(peer.commands)
         assert cmds.size > 0 and np.all(np.isfinite(cmds)) and np.all(np.abs(cmds) <= LIMIT)
         diag = peer.diagnostics[-1][2] if peer.diagnostics else {}
-        seen = int(diag.get("accepted", 0)) + int(diag.get("rejected", 0))
-        print(f"\nfuzz live: sent {sent[0]} Imu, controller saw {seen} "
+        n_seen = seen()
+        print(f"\nfuzz live: sent {sent[0]} Imu, controller saw {n_seen} "
               f"(accepted {diag.get('accepted')}, rejected {diag.get('rejected')}), "
               f"{cmds.size} commands, all finite, max |u| = {np.max(np.abs(cmds)):.4f} rad; "
               f"rejections: { {k: v for k, v in diag.items() if k.startswith('rejected_') and v != '0'} }")
         assert sent[0] >= 10_000
-        assert seen >= 10_000
+        assert n_seen >= 10_000
+        assert cmds.size <= int(diag.get("law_ticks", 0)) + int(diag.get("held_ticks", 0)) + \
+            int(diag.get("failsafe_ticks", 0))                # at most one command per law tick
     finally:
         peer.close()
     assert "Traceback" not in procs.log("controller")
@@ -337,7 +343,7 @@ def test_message_loss_and_delay_keep_the_loop_stable(tmp_path):
     for name, (m, relay, diag, _) in rows.items():
         print(f"| {name} | {m['rise_time_s']:.2f} | {m['settling_time_s']:.2f} | {m['overshoot_pct']:.2f} "
               f"| {m['ss_error']:.2e} | {m['time_at_limit_s']:.2f} | {relay['dropped']}/{relay['received']} "
-              f"| {diag['catchup_steps']} | {diag['rejected']} | {diag['watchdog_trips']} |")
+              f"| {diag['held_ticks']} | {diag['rejected']} | {diag['watchdog_trips']} |")
     clean = rows["clean"][0]
     for name, (m, _relay, diag, pitch) in rows.items():
         n = pitch.size

@@ -9,7 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ros_helpers import offline, procs, ros_domain, run_loop, wait_for  # noqa: F401 (fixtures)
+from ros_helpers import (  # noqa: F401 (fixtures)
+    offline,
+    offline_supervised,
+    procs,
+    ros_domain,
+    run_loop,
+    wait_for,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -107,3 +114,23 @@ def test_nonlinear_plant_through_the_graph(procs):  # noqa: F811
     params = {"plant": {"body": "nonlinear"}}
     data = run_loop(procs, "compensator", 1.0, params=params)
     assert_equal_to_offline(data, offline("compensator", 1.0, params=params))
+
+
+@pytest.mark.parametrize("imu_rate_hz", [1000.0, 200.0])
+def test_fast_imu_through_the_graph_runs_the_law_at_ts(procs, imu_rate_hz):  # noqa: F811
+    """A 1 kHz (200 Hz) Imu: the controller still runs its law at 100 Hz (one command per
+    10 ms tick, the k-th for t_k) and the loop equals both the node-path offline loop at
+    that Imu rate and the plain 100 Hz loop."""
+    params = {n: {"physics_rate_hz": 1000.0} for n in ("plant", "actuator", "sensor", "controller",
+                                                         "reference")}
+    params["sensor"]["imu_rate_hz"] = imu_rate_hz
+    params["controller"]["Tr_s"] = 0.5
+    duration = 1.5
+    data = run_loop(procs, "dmpc", duration, params=params)
+    n = int(round(duration / 0.01)) + 1
+    assert data.command_rad.size == n                          # one command per law tick
+    assert data.imu_stamps_ns.size == int(round(duration * imu_rate_hz)) + 1
+    ref = offline_supervised("dmpc", duration, params=params)
+    np.testing.assert_allclose(data.command_rad, ref.command_rad, rtol=0, atol=ROUNDING)
+    plain = offline("dmpc", duration, params=params)               # the 100 Hz loop
+    np.testing.assert_allclose(data.command_rad, plain.command_rad, rtol=0, atol=ROUNDING)

@@ -119,6 +119,18 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     (["--config", "nosuch.yaml"], "--config nosuch.yaml: no such file"),
     (["--duration", "-1"], "--duration -1.0: expected > 0 s"),
     (["--physics-rate", "300"], "physics_rate_hz = 300.0: expected a rate whose period"),
+    (["--real-time", "--param", "sensor:imu_rate_hz:=20.0"],
+     "sensor: imu_rate_hz = 20.0 is below the controller's telemetry.min_rate_hz = 60.0"),
+    (["--param", "sensor:imu_rate_hz:=80.0"], "in sim time the Imu period 12.5 ms must be a multiple or a "
+                                               "divisor of Ts = 10 ms"),
+    (["--param", "sensor:rate_hz:=20.0"], "sensor: rate_hz / physics_rate_hz = 20 / 400 Hz, the plant's "
+                                          "100 / 400 Hz: every node runs on the same Ts"),
+    (["--controller", "compensator", "--param", "controller:Tr_s:=2.0"],
+     "node 'controller' is not in this run (the compensator loop runs: actuator, sensor, compensator, "
+     "reference, plant)"),
+    (["--controller", "dmpc", "--config", "compensator_nominal.yaml"],
+     "--controller dmpc: the params files configure the compensator"),
+    (["--param", "controller:limit_rad:=0.04"], "controller: limit_rad = 0.04, the actuator's 0.05"),
 ])
 def test_bad_arguments_fail_before_anything_starts(capsys, args, message):
     parser = __import__("argparse").ArgumentParser()
@@ -153,6 +165,15 @@ def test_plan_passes_everything_to_the_nodes(tmp_path):
     assert "plant:duration_s:=5.0" in plant and "-p physics_rate_hz:=1000.0" in plant
     assert "compensator:Kp:=-2.0" in comp and "-r imu:=/telemetry/imu" in comp
     assert p.env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+
+
+def test_the_controller_follows_the_config_and_the_header_says_what_runs(tmp_path):
+    parser = __import__("argparse").ArgumentParser()
+    launcher.add_arguments(parser)
+    p = launcher.plan(parser.parse_args(["--config", "compensator_nominal.yaml"]))
+    assert p.law == "compensator" and "compensator" in p.nodes and "controller" not in p.nodes
+    p = launcher.plan(parser.parse_args(["--config", "corner_a0.6_d1.4.yaml"]))
+    assert p.law == "dmpc"                                     # a plant-only file: the default
 
 
 def test_ros_launch_file_mirrors_the_launcher():

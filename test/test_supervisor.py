@@ -67,7 +67,7 @@ def test_transparent_on_clean_data(kind):
     np.testing.assert_allclose(sup_run.pitch_rad, bare.pitch_rad, rtol=0, atol=1e-12)
     h = sup.health()
     assert h.values["rejected"] == 0 and h.values["watchdog_trips"] == 0
-    assert h.values["catchup_steps"] == 0 and h.values["reference_rate_limited"] == 0
+    assert h.values["held_ticks"] == 0 and h.values["reference_rate_limited"] == 0
 
 
 def test_reference_envelope_and_rate_limit():
@@ -106,8 +106,8 @@ def test_watchdog_fires_after_n_periods_and_reports():
     h = sup.health()
     assert h.level == ERROR and h.values["watchdog_trips"] == 1
     assert h.values["trip_after_s"] == pytest.approx(0.11)
-    # refused samples do not feed the watchdog
-    assert sup.on_imu(ImuSample(40 * TS_NS, wy_rad_s=math.nan), 40 * TS_NS) == 0.01
+    # refused samples do not feed the watchdog, and give no command of their own
+    assert sup.on_imu(ImuSample(40 * TS_NS, wy_rad_s=math.nan), 40 * TS_NS) is None
     assert sup.on_timer(40 * TS_NS) == 0.01
 
 
@@ -203,7 +203,7 @@ def test_missed_samples_advance_the_law_with_the_held_command():
         twin.step(0, 0.1, 0.0, 0.0)
         twin.applied(u0)
     assert twin.step(0, 0.1, 0.0, 0.0) == pytest.approx(u1, abs=1e-15)
-    assert sup.counts["catchup_steps"] == 2
+    assert sup.counts["held_ticks"] == 2
 
 
 class BadLaw:
@@ -265,11 +265,14 @@ def test_health_levels_follow_the_window():
 
 
 def test_refused_first_sample_gives_the_safe_value_and_a_slewed_start():
-    """One command per sample: before any valid one, the safe value; then no jump from it."""
+    """Lockstep (sim time): every tick a command; before any valid sample, the safe value;
+    then no jump from it. Real time: a refused sample gives none."""
     p = SupervisorParams(safe_command_rad=0.03, recovery_slew_rad_s=0.5)
-    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)
+    real = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)
+    assert real.on_imu(ImuSample(0, wy_rad_s=math.nan), 0) is None
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p, lockstep=True)
     sup.set_reference(-0.3)
-    assert sup.on_imu(ImuSample(0, wy_rad_s=math.nan), 0) == 0.03
+    assert sup.on_imu(ImuSample(0, wy_rad_s=math.nan), 0) == 0.03 and sup.ticks_done == 1
     u = [sup.on_imu(sample(k * TS_NS), k * TS_NS) for k in range(1, 30)]
     assert abs(u[0] - 0.03) <= 0.005 + 1e-12
     assert np.all(np.abs(np.diff(u)) <= 0.005 + 1e-12) and sup.state == RUNNING

@@ -145,7 +145,7 @@ def report(r: dict) -> None:
         pct = 100.0 * v["growth_mb"] / v["rss_start_mb"] if v["rss_start_mb"] else float("nan")
         print(f"| {n} | {v['rss_start_mb']:.1f} | {v['rss_end_mb']:.1f} | {v['growth_mb']:+.2f} | {pct:+.1f} "
               f"| {v['missed_ticks']} |")
-    keys = ("accepted", "rejected", "catchup_steps", "watchdog_trips", "law_faults", "state")
+    keys = ("accepted", "rejected", "held_ticks", "watchdog_trips", "law_faults", "state")
     print("controller /diagnostics: " + ", ".join(f"{k} {d.get(k, '?')}" for k in keys))
     c = r["nodes"].get("controller", {}).get("counters", {})
     if c:

@@ -89,6 +89,15 @@ def loop_configs(files: Iterable[str | Path], law: str, overrides: dict[str, dic
             out[node] = node_config(src, node)
         except ParameterError as exc:
             raise ParameterError(f"{node}: {exc}") from None
+    check_loop(out, law)
+    return out
+
+
+def check_loop(out: dict[str, NodeConfig], law: str) -> None:
+    """Relations between the loop's nodes: one Ts, one fin limit, an Imu fast enough."""
+    from ..core.params import ActuatorParams
+    from .schema import TELEMETRY, ImuParams
+
     t = out["plant"].timing
     for node, cfg in out.items():           # the sample time has one owner: every node agrees
         if cfg.timing != t:
@@ -96,7 +105,25 @@ def loop_configs(files: Iterable[str | Path], law: str, overrides: dict[str, dic
                                  f"{cfg.timing.physics_rate_hz:g} Hz, the plant's {t.rate_hz:g} / "
                                  f"{t.physics_rate_hz:g} Hz: every node runs on the same Ts (set them "
                                  "under /** or with --physics-rate)")
-    return out
+    ctl = CONTROLLER_NODE[law]
+    lim_a, lim_c = out["actuator"][ActuatorParams].limit_rad, out[ctl][ActuatorParams].limit_rad
+    if lim_a != lim_c:
+        raise ParameterError(f"{ctl}: limit_rad = {lim_c!r}, the actuator's {lim_a!r}: the controller's "
+                             "internal models must see the fin limit the actuator applies (set both)")
+    imu, low = out["sensor"][ImuParams].imu_rate_hz, out[ctl][TELEMETRY].min_rate_hz
+    if imu < low:
+        raise ParameterError(f"sensor: imu_rate_hz = {imu!r} is below the {ctl}'s telemetry.min_rate_hz "
+                             f"= {low!r}: the controller would keep the fins at the safe value")
+
+
+def check_lockstep_imu(imu_rate_hz: float, Ts_ns: int) -> None:
+    """Sim time: the k-th fin command stands for t_k, so each law tick's sample must be at
+    t_k: the Imu period a multiple or a divisor of Ts (ParameterError otherwise)."""
+    period = int(round(1e9 / imu_rate_hz))
+    if period % Ts_ns and Ts_ns % period:
+        raise ParameterError(f"sensor: imu_rate_hz = {imu_rate_hz!r}: in sim time the Imu period "
+                             f"{period * 1e-6:g} ms must be a multiple or a divisor of Ts = "
+                             f"{Ts_ns * 1e-6:g} ms (the lockstep stands the k-th command for t_k)")
 
 
 def laws_named(sources: ParamSources) -> set[str]:

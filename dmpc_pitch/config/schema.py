@@ -74,8 +74,12 @@ class PlantRunParams(Params):
 
 @dataclass(frozen=True)
 class ImuParams(Params):
-    """What the sensor node writes into sensor_msgs/Imu besides the measurement."""
+    """The sensor node's Imu stream: its rate and what it writes besides the measurement."""
 
+    imu_rate_hz: float = spec(100.0, "Hz", "docs/telemetry.md", "Imu sample rate (the law runs at "
+                              "rate_hz whatever this is); its period must be a multiple of the "
+                              "physics step, and in sim time a multiple or a divisor of Ts",
+                              lo=0.0, lo_open=True, hi=10000.0)
     frame_id: str = spec("imu_link", "", "REP-103, Imu.msg", "header.frame_id (body FLU frame)")
     angular_velocity_variance: float = spec(3.0e-6, "rad^2/s^2", "Imu.msg",
                                             "diagonal of angular_velocity_covariance (0.1 deg/s rms)",
@@ -329,6 +333,13 @@ def check_relations(cfg: NodeConfig) -> None:
         if ahead + 2 > cfg.runtime.queue_depth:
             raise ParameterError(f"queue_depth = {cfg.runtime.queue_depth}: expected at least "
                                  f"{ahead + 2} ((Ts + delay_s) / physics step + 2) for this delay and rate")
+    if cfg.node == "sensor":
+        t, rate = cfg.timing, cfg[ImuParams].imu_rate_hz
+        period = 1e9 / rate
+        if abs(period - round(period)) > 1e-3 or round(period) % t.dt_ns:
+            raise ParameterError(f"imu_rate_hz = {rate!r}: expected a rate whose period is a multiple of "
+                                 f"the physics step {t.dt_ns * 1e-6:g} ms (physics_rate_hz = "
+                                 f"{t.physics_rate_hz:g}; raise it for a faster Imu)")
     if cfg.node in ("controller", "compensator"):
         safe, limit = cfg[SAFETY].safe_command_rad, cfg[ActuatorParams].limit_rad
         if abs(safe) > limit:

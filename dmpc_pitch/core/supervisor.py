@@ -1,6 +1,17 @@
 """Supervisor: the safety layer between telemetry and the control law (docs/telemetry.md).
 
-    Imu sample -> TelemetryFilter -> reference envelope / rate limit -> law -> final clamp
+    Imu sample -> TelemetryFilter -> law tick? -> reference envelope / rate limit -> law -> clamp
+
+- The law runs at its design period Ts whatever the telemetry rate. Law ticks lie on a
+  grid t_k = t_0 + k Ts of the sample stamps (t_0: the first valid sample after a (re)start);
+  tick k is computed with the first valid sample whose stamp is at least t_k - tol
+  (tol = min(Ts / 4, half the sample period), for stamp jitter), at once when it arrives (no
+  timer period of latency). Faster telemetry: the samples in between only feed the
+  telemetry filter (validation, the integrated pitch, the rate meter). Slower telemetry:
+  a sample that completes n > 1 ticks advances the law n - 1 times with the held command
+  first (its models stay on the actuator's time line), then computes; health WARNs while
+  the measured rate is below the law rate, and below ``telemetry.min_rate_hz`` the fins
+  go to the safe value (FAILSAFE) until the rate is back.
 
 - The reference is clamped to [ref_min_rad, ref_max_rad] and its change per sample to
   ref_rate_max_rad_s times the stamp step; a non-finite reference is refused.
@@ -13,8 +24,12 @@
   last published value at most ``recovery_slew_rad_s`` per second of stamp time until it
   meets the law's command ("no jump": |u(k) - u(k-1)| <= recovery_slew_rad_s * dt_k on
   every sample of the recovery). The DMPC's models see the applied (slewed) input.
-- Missed samples (a stamp step of n > 1 periods): the law is advanced n - 1 times with
-  the held command, so its models stay on the actuator's time line.
+- A change of the telemetry's time base (a resync: a restarted source, a replay) restarts
+  the tick grid and re-initialises the law like a recovery (slewed, no jump).
+- One command per law tick at most: a refused sample gives none (the watchdog gives the
+  safe value when valid telemetry stops). In lockstep (sim time) every tick must have its
+  command: a refused sample then completes its ticks with the held command.
+- State changes are ``events`` (level, text) the node logs once each.
 - The output is ALWAYS finite and within +-limit_rad: a final clamp, and a non-finite
   value or a failing law gives the safe value (the law is re-initialised).
 """
@@ -26,7 +41,7 @@ from dataclasses import dataclass, field
 
 from .limits import check_limit, clamp_fin
 from .params import ParameterError, Params, spec
-from .telemetry import ImuSample, TelemetryFilter, TelemetryParams, TelemetrySample, Verdict
+from .telemetry import ImuSample, RateMeter, TelemetryFilter, TelemetryParams, TelemetrySample, Verdict
 
 WAITING, RUNNING, FAILSAFE, RECOVERING = "waiting", "running", "failsafe", "recovering"
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
@@ -77,16 +92,16 @@ class Health:
 
 
 class Supervisor:
-    """Telemetry validation, reference limits, watchdog and recovery around one law.
+    """Telemetry validation, law ticks, reference limits, watchdog and recovery around one law.
 
     ``law`` is a ``core.laws.ControlLaw``; the supervisor never asks which one. The node
-    calls ``on_imu`` / ``on_pitch`` / ``set_reference`` per
-    message and ``on_timer`` per period; times are the node's clock [ns] except the
-    sample stamps, which give every time step.
+    calls ``on_imu`` / ``on_pitch`` / ``set_reference`` per message and ``on_timer`` per
+    period; times are the node's clock [ns] except the sample stamps, which give the law's
+    time line. ``lockstep``: every law tick must get a command (sim time).
     """
 
     def __init__(self, law, limit_rad: float, Ts_s: float, p: SupervisorParams | None = None,
-                 telemetry: TelemetryParams | None = None):
+                 telemetry: TelemetryParams | None = None, lockstep: bool = False):
         self.p = p or SupervisorParams()
         try:
             check_limit(limit_rad)
@@ -98,23 +113,48 @@ class Supervisor:
         self.law = law
         self.limit_rad = float(limit_rad)
         self.Ts_ns = int(round(Ts_s * 1e9))
+        self.lockstep = lockstep
         self.filter = TelemetryFilter(telemetry)
+        self.tp = self.filter.p
+        self.rate = RateMeter()
         self.state = WAITING
         self.u_rad: float | None = None          # last command given out
         self._safe_given = False                  # a safe command was given since the law ran
+        self._rate_low = False                    # FAILSAFE because the telemetry rate is too low
         self._ref_in = 0.0
         self._ref: float | None = None
-        self._prev: TelemetrySample | None = None
+        self._prev: TelemetrySample | None = None  # the sample of the last law tick
         self._start_ns: int | None = None
         self._last_valid_ns: int | None = None    # node clock of the last valid sample
+        self._tick0_ns: int | None = None         # t_0 of the law's tick grid (stamps)
+        self._next_tick = 0                       # index of the next tick due
+        self._resyncs = 0
         self._sat_run_ns = 0
+        self._offset_warned = False
+        self.ticks_done = 0                       # law ticks the last on_imu completed
         self.counts = dict(watchdog_trips=0, law_faults=0, reference_rejected=0,
-                           reference_clamped=0, reference_rate_limited=0, catchup_steps=0,
-                           failsafe_ticks=0, recoveries=0, commands=0)
+                           reference_clamped=0, reference_rate_limited=0, law_ticks=0, held_ticks=0,
+                           between_ticks=0, failsafe_ticks=0, recoveries=0, commands=0,
+                           rate_low_trips=0)
         self.saturation_time_ns = 0
         self.trip_after_ns: int | None = None     # last trip: time since the last valid sample
         self.last_reason: str | None = None       # why the last Imu sample was refused (None: taken)
+        self.events: list[tuple[int, str]] = []   # state changes to log: (level, text)
         self._window: dict = {}
+
+    # -- events ------------------------------------------------------------------------------
+    def _event(self, level: int, text: str) -> None:
+        self.events.append((level, text))
+
+    def take_events(self) -> list[tuple[int, str]]:
+        """The state changes since the last call (the node logs each once)."""
+        ev, self.events = self.events, []
+        return ev
+
+    @property
+    def last_detail(self) -> str:
+        """What the last refused sample showed (names the received and the expected value)."""
+        return self.filter.last_detail
 
     # -- inputs ----------------------------------------------------------------------------
     def set_reference(self, value_rad: float) -> bool:
@@ -136,17 +176,137 @@ class Supervisor:
             self.u_rad = clamp_fin(applied_rad, self.limit_rad, self.p.safe_command_rad)
             self._safe_given = True
 
-    def on_imu(self, sample: ImuSample, arrival_ns: int) -> float:
-        """One Imu sample -> the command to publish: the law's, or for a refused sample the
-        held one (the safe value if none was given yet). One command per sample."""
+    # -- the tick grid -----------------------------------------------------------------------
+    def _ticks_at(self, stamp_ns: int, dt_ns: int | None) -> int:
+        """How many law ticks a sample stamped ``stamp_ns`` completes (0: between ticks).
+
+        A tick is due from t_k - tol: tol = min(Ts / 4, half the source's sample period),
+        which takes stamp jitter (fast telemetry) without completing a tick early (slow).
+        """
+        if self._tick0_ns is None:
+            return 1
+        src = self.rate.source_rate_hz()
+        period = int(1e9 / src) if src else (dt_ns or self.Ts_ns)
+        tol = min(self.Ts_ns // 4, period // 2)
+        k_last = (stamp_ns + tol - self._tick0_ns) // self.Ts_ns
+        return max(0, k_last - self._next_tick + 1)
+
+    def _advance_grid(self, stamp_ns: int, n: int) -> None:
+        if self._tick0_ns is None:
+            self._tick0_ns, self._next_tick = int(stamp_ns), 1
+        else:
+            self._next_tick += n
+
+    def tick_due(self, stamp_ns: int) -> int | None:
+        """The time [ns] of the last law tick a sample stamped ``stamp_ns`` would complete,
+        None if it completes none (no side effect; the sim-time node pairs references by it)."""
+        last = self.filter.last
+        dt = stamp_ns - last.t_ns if (last is not None and self._tick0_ns is not None) else None
+        if self._tick0_ns is None:
+            return int(stamp_ns)
+        n = self._ticks_at(stamp_ns, dt)
+        return self._tick0_ns + (self._next_tick + n - 1) * self.Ts_ns if n else None
+
+    def _restart_grid(self) -> None:
+        """After a gap or a time-base change: the grid starts again at the next valid sample
+        (real time). In lockstep the grid is the simulation's and stays: every tick of it
+        has its command, counted by the actuator."""
+        self.rate.reset()
+        if not self.lockstep:
+            self._tick0_ns = None
+            self._next_tick = 0
+
+    # -- one sample --------------------------------------------------------------------------
+    def on_imu(self, sample: ImuSample, arrival_ns: int) -> float | None:
+        """One Imu sample -> the command for the law tick(s) it completes, or None.
+
+        None: a sample between ticks (faster telemetry) or a refused one (real time).
+        ``ticks_done`` says how many ticks the returned command completes (the earlier
+        ones held the previous command).
+        """
+        self.ticks_done = 0
         v = self.filter.imu(sample, arrival_ns)
         self.last_reason = v.reason
-        if v.sample is not None:
-            return self._control(v.sample, arrival_ns)
+        if v.sample is None:
+            return self._refused(sample)
+        s = v.sample
+        self._last_valid_ns = arrival_ns
+        if self._start_ns is None:
+            self._start_ns = arrival_ns
+        if self.filter.resyncs != self._resyncs:                   # a new time base
+            self._resyncs = self.filter.resyncs
+            if self.state != WAITING:
+                self._safe_given = True                            # restart the law bumplessly
+                self._event(WARN, "telemetry time base changed (stamps resynchronised): the law "
+                                  "restarts from the last command, slewed")
+            self._restart_grid()
+        self._check_offset()
+        self.rate.add(s.t_ns)
+        n = self._ticks_at(s.t_ns, s.dt_ns)
+        if n == 0:
+            self.counts["between_ticks"] += 1
+            return None
+        self._advance_grid(s.t_ns, n)
+        self.ticks_done = n
+        if self._rate_check():
+            return self._failsafe_ticks(n)
+        return self._control(s, n)
+
+    def _refused(self, sample: ImuSample) -> float | None:
+        """Real time: no command. Lockstep: the ticks the stamp completes get the held one."""
+        if not self.lockstep:
+            return None
+        stamp = sample.stamp_ns
+        if not (isinstance(stamp, int) and not isinstance(stamp, bool)):
+            return None
+        last = self.filter.last
+        n = self._ticks_at(stamp, stamp - last.t_ns if last is not None else None)
+        if n == 0:
+            return None
+        self._advance_grid(stamp, n)
+        self.ticks_done = n
         if self.u_rad is None:
             self._safe_given = True
             self.u_rad = self.p.safe_command_rad
+        self.counts["commands"] += n
         return self.u_rad
+
+    def _rate_check(self) -> bool:
+        """True while the measured telemetry rate is below telemetry.min_rate_hz (FAILSAFE)."""
+        r = self.rate.source_rate_hz()
+        low = r is not None and r < self.tp.min_rate_hz
+        if low and not self._rate_low:
+            self._rate_low = True
+            self.state = FAILSAFE
+            self.counts["rate_low_trips"] += 1
+            self._event(ERROR, f"telemetry at {r:.1f} Hz, below telemetry.min_rate_hz = "
+                               f"{self.tp.min_rate_hz:g} Hz: fins at the safe value "
+                               f"{self.p.safe_command_rad:g} rad")
+        elif self._rate_low and r is not None and not low:
+            self._rate_low = False
+            self._event(WARN, f"telemetry back at {r:.1f} Hz: recovering")
+        return self._rate_low
+
+    def _failsafe_ticks(self, n: int) -> float:
+        self._safe_given = True
+        self._sat_run_ns = 0
+        self.counts["failsafe_ticks"] += n
+        self.counts["commands"] += n
+        self.u_rad = self.p.safe_command_rad
+        return self.u_rad
+
+    def _check_offset(self) -> None:
+        off = self.filter.clock_offset_ns
+        big = off is not None and abs(off) > self.tp.max_clock_offset_s * 1e9
+        if big and not self._offset_warned:
+            self._offset_warned = True
+            self._event(WARN, f"telemetry clock {_duration_text(off)} "
+                              f"{'behind' if off > 0 else 'ahead of'} the node's clock "
+                              f"(stamps are used for time steps only; telemetry.max_stamp_age_s "
+                              f"refuses such samples)")
+        elif self._offset_warned and not big:
+            self._offset_warned = False
+            self._event(OK, "telemetry clock agrees with the node's clock again")
 
     def on_timer(self, now_ns: int) -> float | None:
         """Watchdog check once per period: the safe command when it has fired, else None."""
@@ -159,6 +319,9 @@ class Supervisor:
             if self.u_rad is not None:             # from a take-over position, slewed
                 step = self.p.recovery_slew_rad_s * self.Ts_ns * 1e-9
                 safe = self.u_rad + max(-step, min(step, safe - self.u_rad))
+            if not self._safe_given:
+                self._event(ERROR, f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
+                                   f"(safety.startup_timeout_s): fins at the safe value")
         else:
             last = self._last_valid_ns
             if now_ns - last <= self.p.watchdog_periods * self.Ts_ns:
@@ -166,8 +329,12 @@ class Supervisor:
             if self.state in (RUNNING, RECOVERING):
                 self.counts["watchdog_trips"] += 1
                 self.trip_after_ns = now_ns - last
+                self._event(ERROR, f"watchdog: no valid telemetry for {(now_ns - last) * 1e-6:.0f} ms "
+                                   f"(> {self.p.watchdog_periods} periods): fins at the safe value")
             self.state = FAILSAFE
+            self._restart_grid()
         self.counts["failsafe_ticks"] += 1
+        self.counts["commands"] += 1
         self._safe_given = True
         self._sat_run_ns = 0
         self.u_rad = safe
@@ -181,15 +348,14 @@ class Supervisor:
         self._ref = None
         self.counts["recoveries"] += 1
 
-    def _reference(self, s: TelemetrySample) -> float:
-        """Safety limits on the reference: the envelope, then the rate over the stamp step."""
+    def _reference(self, s: TelemetrySample, dt_ns: int) -> float:
+        """Safety limits on the reference: the envelope, then the rate over ``dt_ns``."""
         p = self.p
         w = min(max(self._ref_in, p.ref_min_rad), p.ref_max_rad)
         if w != self._ref_in:
             self.counts["reference_clamped"] += 1
         if self._ref is None:           # start (or restart) from the measured pitch
             self._ref = min(max(s.pitch_rad, p.ref_min_rad), p.ref_max_rad)
-        dt_ns = s.dt_ns if s.dt_ns is not None else self.Ts_ns
         step = p.ref_rate_max_rad_s * dt_ns * 1e-9
         delta = w - self._ref
         if abs(delta) > step:
@@ -205,46 +371,53 @@ class Supervisor:
             u = math.nan
         return u if math.isfinite(u) else None
 
-    def _control(self, s: TelemetrySample, arrival_ns: int) -> float:
-        self._last_valid_ns = arrival_ns
-        if self._start_ns is None:
-            self._start_ns = arrival_ns
+    def _control(self, s: TelemetrySample, n: int) -> float:
+        """Law ticks: n - 1 held (the models advance with the last command), then this one."""
         fresh = False
         if self._safe_given:                                       # back from a safe command
+            was = self.state
             self._reinit(s)
             self.state, self._safe_given, fresh = RECOVERING, False, True
+            if not self.lockstep:
+                self._restart_grid()
+                self._advance_grid(s.t_ns, 1)
+                n = self.ticks_done = 1
+            self._event(WARN, "valid telemetry again: recovering, command slewed from the safe value"
+                        if was != WAITING else "first valid sample: starting from the held fin position")
         elif self.state == WAITING:
             self.state, fresh = RUNNING, True
-        w = self._reference(s)
-        if not fresh and s.dt_ns is not None and self._prev is not None and self.u_rad is not None:
-            missed = min(round(s.dt_ns / self.Ts_ns) - 1, self.p.watchdog_periods)
-            for _ in range(max(missed, 0)):                        # held command on missed samples
+            self._event(OK, "first valid sample: running")
+        dt_ns = n * self.Ts_ns
+        w = self._reference(s, dt_ns)
+        if not fresh and self._prev is not None and self.u_rad is not None and n > 1:
+            for _ in range(min(n - 1, self.p.watchdog_periods)):  # held command on missed ticks
                 self._law(self._prev.t_ns, w, self._prev)
                 self.law.applied(self.u_rad)
-                self.counts["catchup_steps"] += 1
+                self.counts["held_ticks"] += 1
+                self.counts["commands"] += 1
         self._prev = s
+        self.counts["law_ticks"] += 1
         u_law = self._law(s.t_ns, w, s)
         if u_law is None:                                          # the law failed: safe value
             self.counts["law_faults"] += 1
             self._safe_given = True
-            return self._give(self.p.safe_command_rad, s)
+            return self._give(self.p.safe_command_rad, dt_ns)
         u = u_law
         if self.state == RECOVERING:
-            dt_ns = s.dt_ns if (s.dt_ns is not None and not fresh) else self.Ts_ns
-            step = self.p.recovery_slew_rad_s * dt_ns * 1e-9
+            step = self.p.recovery_slew_rad_s * (self.Ts_ns if fresh else dt_ns) * 1e-9
             prev = self.u_rad if self.u_rad is not None else self.p.safe_command_rad
             if abs(u_law - prev) <= step:
                 self.state = RUNNING
+                self._event(OK, "recovered: running")
             else:
                 u = prev + math.copysign(step, u_law - prev)
         u = clamp_fin(u, self.limit_rad, self.p.safe_command_rad)
         if u != u_law:
             self.law.applied(u)
-        return self._give(u, s)
+        return self._give(u, dt_ns)
 
-    def _give(self, u: float, s: TelemetrySample) -> float:
+    def _give(self, u: float, dt_ns: int) -> float:
         u = clamp_fin(u, self.limit_rad, self.p.safe_command_rad)
-        dt_ns = s.dt_ns if s.dt_ns is not None else self.Ts_ns
         if abs(u) >= self.limit_rad * (1.0 - 1e-12):
             self.saturation_time_ns += dt_ns
             self._sat_run_ns += dt_ns
@@ -256,13 +429,24 @@ class Supervisor:
 
     # -- health ----------------------------------------------------------------------------
     def values(self) -> dict:
-        """All counters (cumulative) for /diagnostics."""
+        """All counters (cumulative) and the measured rates for /diagnostics; a value that
+        does not exist yet (no trip, no command, no rate) is left out, never NaN."""
         f = self.filter
         out = dict(state=self.state, accepted=f.accepted, rejected=f.rejected,
-                   stamp_resyncs=f.resyncs, saturation_time_s=self.saturation_time_ns * 1e-9,
-                   saturated_now_s=self._sat_run_ns * 1e-9,
-                   trip_after_s=math.nan if self.trip_after_ns is None else self.trip_after_ns * 1e-9,
-                   command_rad=self.u_rad if self.u_rad is not None else math.nan)
+                   stamp_resyncs=f.resyncs, law_rate_hz=1e9 / self.Ts_ns,
+                   saturation_time_s=self.saturation_time_ns * 1e-9,
+                   saturated_now_s=self._sat_run_ns * 1e-9)
+        r, src = self.rate.rate_hz(), self.rate.source_rate_hz()
+        if r is not None:
+            out["telemetry_rate_hz"] = r                 # delivered (valid samples)
+            out["telemetry_source_rate_hz"] = src        # the source's (losses do not count)
+        off = f.clock_offset_ns
+        if off is not None:
+            out["clock_offset_s"] = off * 1e-9
+        if self.u_rad is not None:
+            out["command_rad"] = self.u_rad
+        if self.trip_after_ns is not None:
+            out["trip_after_s"] = self.trip_after_ns * 1e-9
         out.update({f"rejected_{k}": v for k, v in f.counts.items()})
         out.update(self.counts)
         return out
@@ -270,10 +454,11 @@ class Supervisor:
     def health(self) -> Health:
         """Level rule (docs/telemetry.md), on the changes since the previous call.
 
-        ERROR: failsafe (the fins are at the safe value, no valid telemetry).
+        ERROR: failsafe (the fins are at the safe value: no valid telemetry, or too slow).
         WARN: recovering, waiting for the first sample, or since the last report: a
         sample or reference refused, a watchdog trip, a law fault, a reference clamped to
-        the envelope; or at the fin limit for saturation_warn_s without a break.
+        the envelope; telemetry slower than the law (commands held between samples); a
+        lasting clock offset; or at the fin limit for saturation_warn_s without a break.
         OK: otherwise.
         """
         v = self.values()
@@ -281,12 +466,31 @@ class Supervisor:
         delta = {k: v[k] - prev.get(k, 0) for k in ("rejected", "watchdog_trips", "law_faults",
                                                      "reference_rejected", "reference_clamped")}
         if self.state == FAILSAFE or (self.state == WAITING and self._safe_given):
-            return Health(ERROR, "no valid telemetry: fins at the safe value", v)
+            why = "telemetry too slow" if self._rate_low else "no valid telemetry"
+            return Health(ERROR, f"{why}: fins at the safe value", v)
         why = [f"{k.replace('_', ' ')} +{n}" for k, n in delta.items() if n > 0]
         if self.state in (RECOVERING, WAITING):
             why.insert(0, self.state)
+        r = v.get("telemetry_source_rate_hz")
+        if r is not None and r < 0.95 * v["law_rate_hz"]:
+            why.append(f"telemetry at {r:.1f} Hz below the law rate {v['law_rate_hz']:g} Hz: "
+                       "commands held between samples")
+        if self._offset_warned:
+            why.append(f"telemetry clock offset {_duration_text(v['clock_offset_s'] * 1e9)}")
         if self._sat_run_ns * 1e-9 >= self.p.saturation_warn_s:
             why.append(f"at the fin limit for {self._sat_run_ns * 1e-9:.1f} s")
         if why:
             return Health(WARN, "; ".join(why), v)
         return Health(OK, "running", v)
+
+
+def _duration_text(ns: float) -> str:
+    """A duration for people: 3.2 ms, 4.0 s, 11.6 days."""
+    a = abs(ns) * 1e-9
+    if a >= 86400:
+        return f"{a / 86400:.1f} days"
+    if a >= 3600:
+        return f"{a / 3600:.1f} h"
+    if a >= 1:
+        return f"{a:.1f} s"
+    return f"{a * 1e3:.1f} ms"

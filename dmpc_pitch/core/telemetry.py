@@ -80,6 +80,15 @@ class TelemetryParams(Params):
     stamp_resync_count: int = spec(5, "samples", "docs/telemetry.md", "consecutive self-consistent samples "
                                    "refused only for their stamps after which their time base is "
                                    "accepted (a restarted source)", lo=1, hi=100000)
+    min_rate_hz: float = spec(60.0, "Hz", "docs/telemetry.md", "lowest rate of the telemetry source "
+                              "(lower quartile of the last 16 stamp intervals: lost samples do not "
+                              "lower it) the law runs on: below it "
+                              "the fins go to the safe value; between it and the law rate commands "
+                              "are held between samples (WARN)", lo=0.0, hi=10000.0)
+    max_clock_offset_s: float = spec(1.0, "s", "docs/telemetry.md", "a lasting offset between the "
+                                     "telemetry stamps and the node's clock above this is a WARN "
+                                     "(samples are not refused for it unless max_stamp_age_s is set)",
+                                     lo=0.0, lo_open=True)
     pitch_topic_timeout_s: float = spec(0.1, "s", "docs/telemetry.md", "maximum age of the Float64 pitch "
                                         "(pitch_source 'topic')", lo=0.0, lo_open=True)
 
@@ -124,6 +133,47 @@ class Verdict(NamedTuple):
     reason: str | None     # None when accepted
 
 
+#: the telemetry rate is measured over the last RATE_WINDOW stamp intervals
+RATE_WINDOW = 16
+
+
+class RateMeter:
+    """The rate of a sample stream from its stamps, over the last ``window`` intervals.
+
+    ``rate_hz``: the delivered rate, intervals / time span (lost samples lower it in
+    proportion). ``source_rate_hz``: the rate the source sends at, from the lower quartile
+    of the intervals (lost samples only lengthen some intervals, so it stays the source's:
+    a 100 Hz IMU that loses 30 % is still a 100 Hz IMU; a 20 Hz one is 20 Hz). Both None
+    until three intervals are known. ``reset()`` after a time-base change or a failsafe.
+    """
+
+    def __init__(self, window: int = RATE_WINDOW):
+        from collections import deque
+
+        self._stamps = deque(maxlen=window + 1)
+
+    def reset(self) -> None:
+        self._stamps.clear()
+
+    def add(self, stamp_ns: int) -> None:
+        self._stamps.append(int(stamp_ns))
+
+    def rate_hz(self) -> float | None:
+        st = self._stamps
+        if len(st) < 4:
+            return None
+        span = st[-1] - st[0]
+        return (len(st) - 1) * 1e9 / span if span > 0 else None
+
+    def source_rate_hz(self) -> float | None:
+        st = list(self._stamps)
+        if len(st) < 4:
+            return None
+        d = sorted(b - a for a, b in zip(st, st[1:], strict=False))
+        q = d[(len(d) - 1) // 4]
+        return 1e9 / q if q > 0 else None
+
+
 def euler_zyx_rad(qx: float, qy: float, qz: float, qw: float) -> tuple[float, float, float]:
     """(roll about x, pitch about y, yaw about z) of a unit quaternion, ZYX order."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -147,6 +197,15 @@ def quaternion_from_theta(theta_rad: float, axis: str = "y", sign: int = -1):
     v = [0.0, 0.0, 0.0]
     v[AXES.index(axis)] = math.sin(half)
     return v[0], v[1], v[2], math.cos(half)
+
+
+def imu_sample(t_ns: int, pitch_rad: float, rate_rad_s: float, frame_id: str = "imu_link",
+               variance: float = 1e-6) -> ImuSample:
+    """The ImuSample a REP-103 IMU gives for the paper's Theta and Q (nose-up positive):
+    angular_velocity.y = -Q, orientation a rotation of -Theta about +y (as the sensor node)."""
+    qx, qy, qz, qw = quaternion_from_theta(pitch_rad)
+    return ImuSample(int(t_ns), frame_id=frame_id, qx=qx, qy=qy, qz=qz, qw=qw, orientation_cov0=variance,
+                     wy_rad_s=-rate_rad_s, rate_cov0=variance)
 
 
 def _finite(*values: float) -> bool:
@@ -184,56 +243,71 @@ class TelemetryFilter:
         self._pitch_rad = self.p.initial_pitch_rad
         self._topic_pitch: tuple[float, int] | None = None   # (value, arrival)
         self._chain: tuple[int, int, int] | None = None      # stamp-refused chain (stamp, arrival, n)
+        self.last_detail = ""                                 # what the last refusal saw
 
     @property
     def rejected(self) -> int:
         return sum(self.counts.values())
 
-    def _refuse(self, reason: str) -> Verdict:
+    @property
+    def clock_offset_ns(self) -> int | None:
+        """The smallest arrival - stamp of the samples since the last (re)start: the offset
+        of the telemetry's clock from the node's (plus the transport latency); None before."""
+        return self._min_latency_ns if self.last is not None else None
+
+    def _refuse(self, reason: str, detail: str = "") -> Verdict:
         self.counts[reason] += 1
+        self.last_detail = detail
         return Verdict(None, reason)
 
     # -- the separate Float64 pitch ------------------------------------------------------
     def pitch_topic(self, value_rad: float, arrival_ns: int) -> Verdict:
         """A value of the Float64 pitch topic (paper signs, nose-up positive)."""
         if not _finite(value_rad):
-            return self._refuse("nonfinite")
+            return self._refuse("nonfinite", f"pitch topic value {value_rad!r}")
         if abs(value_rad) > self.p.max_pitch_rad:
-            return self._refuse("pitch_range")
+            return self._refuse("pitch_range", f"pitch topic value {value_rad:.4g} rad, "
+                                f"|limit| {self.p.max_pitch_rad:g} rad")
         self._topic_pitch = (float(value_rad), int(arrival_ns))
         return Verdict(None, None)
 
     # -- one Imu -------------------------------------------------------------------------
-    def _content(self, s: ImuSample, arrival_ns: int) -> tuple[str | None, float, float | None]:
-        """(reason, Q, Theta or None when it must be integrated) from the message fields."""
+    def _content(self, s: ImuSample, arrival_ns: int) -> tuple[str | None, str, float, float | None]:
+        """(reason, detail, Q, Theta or None when it must be integrated) from the fields."""
         p = self.p
         rates = (s.wx_rad_s, s.wy_rad_s, s.wz_rad_s)
         if not _finite(*rates, s.rate_cov0, s.orientation_cov0):
-            return "nonfinite", 0.0, None
+            return "nonfinite", f"angular_velocity {rates}, covariances {s.rate_cov0}, " \
+                f"{s.orientation_cov0}", 0.0, None
         use_q = p.pitch_source == "imu" and s.orientation_cov0 != -1.0
         if use_q and not _finite(s.qx, s.qy, s.qz, s.qw):
-            return "nonfinite", 0.0, None
+            return "nonfinite", f"orientation {(s.qx, s.qy, s.qz, s.qw)}", 0.0, None
         if p.expected_frame_id and s.frame_id != p.expected_frame_id:
-            return "frame_id", 0.0, None
+            return "frame_id", f"frame_id {s.frame_id!r}, expected {p.expected_frame_id!r} " \
+                "(telemetry.expected_frame_id)", 0.0, None
         if s.rate_cov0 == -1.0:
-            return "rate_absent", 0.0, None
-        if max(abs(r) for r in rates) > p.max_rate_rad_s:
-            return "rate_range", 0.0, None
+            return "rate_absent", "angular_velocity_covariance[0] = -1 (no rate in the message)", 0.0, None
+        big = max(abs(r) for r in rates)
+        if big > p.max_rate_rad_s:
+            return "rate_range", f"|angular velocity| {big:.4g} rad/s above telemetry.max_rate_rad_s " \
+                f"= {p.max_rate_rad_s:g}", 0.0, None
         rate = self._sign * rates[self._axis]
         theta = None
         if use_q:
             norm = math.sqrt(s.qx * s.qx + s.qy * s.qy + s.qz * s.qz + s.qw * s.qw)
             if abs(norm - 1.0) > p.quaternion_norm_tol:
-                return "quaternion_norm", rate, None
+                return "quaternion_norm", f"|q| = {norm:.6g}, tolerance {p.quaternion_norm_tol:g}", rate, None
             theta = theta_from_quaternion(s.qx, s.qy, s.qz, s.qw, p.axis, p.sign)
         elif p.pitch_source == "topic":
             tp = self._topic_pitch
             if tp is None or arrival_ns - tp[1] > p.pitch_topic_timeout_s * 1e9:
-                return "pitch_stale", rate, None
+                age = "none received" if tp is None else f"last {(arrival_ns - tp[1]) * 1e-9:.3g} s ago"
+                return "pitch_stale", f"pitch topic {age}, timeout {p.pitch_topic_timeout_s:g} s", rate, None
             theta = tp[0]
         if theta is not None and abs(theta) > p.max_pitch_rad:
-            return "pitch_range", rate, None
-        return None, rate, theta
+            return "pitch_range", f"|pitch| {abs(theta):.4g} rad above telemetry.max_pitch_rad " \
+                f"= {p.max_pitch_rad:g}", rate, None
+        return None, "", rate, theta
 
     def _stamp_reason(self, stamp_ns: int, arrival_ns: int) -> str | None:
         p = self.p
@@ -259,6 +333,18 @@ class TelemetryFilter:
             return "stamp_jump"
         return None
 
+    def _stamp_detail(self, reason: str, stamp_ns: int, arrival_ns: int) -> str:
+        last = self.last
+        if reason == "stamp_age":
+            return (f"stamp {(arrival_ns - stamp_ns) * 1e-9:+.6g} s from the node's clock, "
+                    f"allowed {self.p.max_stamp_age_s:g} s (telemetry.max_stamp_age_s)")
+        if reason == "stamp_backwards" and last is not None:
+            return f"stamp {stamp_ns} ns not after the last accepted {last.t_ns} ns"
+        if last is not None:
+            return (f"stamp {stamp_ns} ns is {(stamp_ns - last.t_ns) * 1e-9:.6g} s after the last, "
+                    f"the arrival {(arrival_ns - self._last_arrival_ns) * 1e-9:.6g} s after")
+        return ""
+
     def _resync(self, stamp_ns: int, arrival_ns: int) -> bool:
         """Track consecutive stamp-refused samples that agree among themselves."""
         c = self._chain
@@ -273,16 +359,16 @@ class TelemetryFilter:
     def imu(self, s: ImuSample, arrival_ns: int) -> Verdict:
         """Validate one Imu sample; on success update and return the state."""
         if not (_is_time(s.stamp_ns) and _is_time(arrival_ns)):
-            return self._refuse("nonfinite")
+            return self._refuse("nonfinite", f"stamp {s.stamp_ns!r}")
         stamp_ns, arrival_ns = int(s.stamp_ns), int(arrival_ns)
-        reason, rate, theta = self._content(s, arrival_ns)
+        reason, detail, rate, theta = self._content(s, arrival_ns)
         if reason is not None:
-            return self._refuse(reason)
+            return self._refuse(reason, detail)
         reason = self._stamp_reason(stamp_ns, arrival_ns)
         restart = self.last is None
         if reason is not None:
             if reason == "stamp_age" or not self._resync(stamp_ns, arrival_ns):
-                return self._refuse(reason)
+                return self._refuse(reason, self._stamp_detail(reason, stamp_ns, arrival_ns))
             self.resyncs += 1
             restart = True
         self._chain = None
@@ -292,7 +378,8 @@ class TelemetryFilter:
             theta = self._pitch_rad if dt_ns is None else \
                 self._pitch_rad + 0.5 * (last.rate_rad_s + rate) * dt_ns * 1e-9
             if abs(theta) > self.p.max_pitch_rad:
-                return self._refuse("pitch_range")
+                return self._refuse("pitch_range", f"integrated |pitch| {abs(theta):.4g} rad above "
+                                    f"telemetry.max_pitch_rad = {self.p.max_pitch_rad:g}")
         self._pitch_rad = theta
         self.last = TelemetrySample(stamp_ns, theta, rate, dt_ns)
         latency = arrival_ns - stamp_ns

@@ -1,18 +1,22 @@
 """The node both controllers are: Imu + reference in, fin command out, health out.
 
-The command for sample k is computed when Imu sample k arrives (no timer period of
-delay): ``on_imu`` -> ``msgs.imu_sample`` (message -> numbers) -> the core Supervisor
-(telemetry validation, reference limits, the law, final clamp; docs/telemetry.md) ->
-/fin/command. The law is any ``core.laws.ControlLaw`` built from the node's
-configuration (``config.build.law_from_config``); run-time changes of its parameters go
-to ``law.retune``. The period timer is the watchdog: in real time it publishes the safe
+A law tick's command is computed when the Imu sample that completes the tick arrives (no
+timer period of latency): ``on_imu`` -> ``msgs.imu_sample`` (message -> numbers) -> the
+core Supervisor (telemetry validation, the law's tick grid at Ts whatever the Imu rate,
+reference limits, the law, the clamp; docs/telemetry.md) -> /fin/command. The law is any
+``core.laws.ControlLaw`` built from the node's configuration
+(``config.build.law_from_config``); run-time changes of its parameters go to
+``law.retune``. The period timer is the watchdog: in real time it publishes the safe
 command when no valid Imu came for ``safety.watchdog_periods`` periods. Health goes to
-/diagnostics every ``safety.diagnostics_period_s``.
+/diagnostics every ``safety.diagnostics_period_s``; the Supervisor's state changes are
+logged once each, refusals at most once a second with what was received and expected.
 
-- sim-time: the reference for sample k is the k-th reference message
-  (``timing.lockstep.SamplePairing``); exactly one command is published per Imu sample
-  (a refused sample gives the previous command), so the actuator's k-th command is u(k).
-- real time: the latest reference received is used.
+- sim-time: the reference for law tick k is the k-th reference message
+  (``timing.lockstep.SamplePairing``); exactly one command is published per law tick
+  (ticks a sample completes late, or a refused sample's, get the held command), so the
+  actuator's k-th command is u(k).
+- real time: the latest reference received is used; at most one command per law tick
+  (a refused sample gives none: the watchdog answers when telemetry stops).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from std_msgs.msg import Float64
 
 from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
-from ..core.supervisor import Supervisor
+from ..core.supervisor import ERROR, WARN, Supervisor
 from ..timing.lockstep import SamplePairing
 from .base import GraphNode, publisher_qos
 from .msgs import diagnostic_array, imu_sample
@@ -38,20 +42,20 @@ class PitchControlNode(GraphNode):
         super().__init__(kind, args)
         self.Ts_ns = self.timing.Ts_ns
         self.sup = Supervisor(law_from_config(self.config), self.config[FIN_LIMIT].limit_rad,
-                              self.timing.Ts_s, self.config[SAFETY], self.config[TELEMETRY])
+                              self.timing.Ts_s, self.config[SAFETY], self.config[TELEMETRY],
+                              lockstep=self.sim)
         self.pub = self.loop_publisher(Float64, "command")
         self.msg = Float64()
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
-        self.pairing = SamplePairing(lambda stamp_ns: stamp_ns // self.Ts_ns)
+        self.pairing = SamplePairing(self._tick_index)
         self.command_rad = 0.0
-        self.last_stamp_ns = None
         self.last_arrival_ns = None
         self.sub_fins = None
-        if not self.sim:                                  # a restart takes over from the fins
+        if not self.sim:             # a restart takes over from the fins (until its first command)
             self.sub_fins = self.loop_subscription(Float64, "deflection", self.on_deflection)
         if self.config[TELEMETRY].pitch_source == "topic":
-            self.sub_pitch = self.create_subscription(Float64, "pitch/measured", self.on_pitch, 10)
+            self.sub_pitch = self.loop_subscription(Float64, "pitch_measured", self.on_pitch)
         diag_s = self.config[SAFETY].diagnostics_period_s
         if diag_s > 0:
             # transient-local: a recorder that matches late still gets the first reports
@@ -81,46 +85,66 @@ class PitchControlNode(GraphNode):
     def on_deflection(self, msg: Float64) -> None:
         """Real time, until the first command: fins away from 0 mean another controller
         drove them; start from there without a jump (Supervisor.take_over)."""
-        if self.sup.u_rad is None and msg.data != 0.0:    # (not destroyed in its own callback:
-            self.sup.take_over(msg.data)                 # fragile with the EventsExecutor)
+        if self.sup.u_rad is None and msg.data != 0.0:
+            self.sup.take_over(msg.data)
 
     def on_pitch(self, msg: Float64) -> None:
         self.sup.on_pitch(msg.data, self.now_ns())
 
     def on_imu(self, msg: Imu) -> None:
         tel = imu_sample(msg)
-        t_ns = tel.stamp_ns
-        if self.last_stamp_ns is not None and t_ns - self.last_stamp_ns > self.Ts_ns:
-            self.stats.count("missed_samples", round((t_ns - self.last_stamp_ns) / self.Ts_ns) - 1)
-        self.last_stamp_ns = t_ns
         if not self.sim:
             self.last_arrival_ns = time.monotonic_ns()
-            self.compute(tel, msg)
+            self.compute(tel, True)
             return
-        if t_ns % self.Ts_ns:
-            self.get_logger().warning(f"Imu stamp {t_ns} ns is not on the Ts grid",
-                                      throttle_duration_sec=1.0)
-        self.pairing.add_sample(t_ns, tel)
+        self.pairing.add_sample(tel.stamp_ns, tel)
         self.run_ready()
 
+    def _tick_index(self, stamp_ns) -> int | None:
+        """sim-time: the reference index of the tick a sample would complete (None: none)."""
+        if not isinstance(stamp_ns, int):
+            return None
+        t = self.sup.tick_due(stamp_ns)
+        return None if t is None else t // self.Ts_ns
+
     def run_ready(self) -> None:
-        """sim-time: compute every sample whose reference is in, in order."""
+        """sim-time: every sample whose tick's reference is in, in order."""
         for tel, ref in self.pairing.ready():
             if ref is not None:
                 self.sup.set_reference(ref)
-            self.compute(tel, None)
+            self.compute(tel, False)
 
     # -- the law -------------------------------------------------------------------------
-    def compute(self, tel, msg: Imu | None) -> None:
+    def compute(self, tel, live: bool) -> None:
         sup = self.sup
-        self.command_rad = sup.on_imu(tel, self.now_ns())   # refused: the previous command
+        u = sup.on_imu(tel, self.now_ns())
         if sup.last_reason is not None:
             self.stats.count("refused_samples")
-            self.get_logger().warning(f"Imu sample refused: {sup.last_reason}", throttle_duration_sec=1.0)
-        self.msg.data = self.command_rad
-        self.pub.publish(self.msg)
-        if msg is not None and sup.last_reason is None:    # real time: stamp -> command out
-            self.stats.sample("sample_to_command").record(self.now_ns() - tel.stamp_ns)
+            self.get_logger().warning(f"Imu sample refused: {sup.last_reason}: {sup.last_detail}",
+                                      throttle_duration_sec=1.0)
+        if u is not None:
+            msg = self.msg
+            if self.sim:                  # lockstep: every tick its command, held ones first
+                msg.data = self.command_rad
+                for _ in range(sup.ticks_done - 1):
+                    self.pub.publish(msg)
+            self.command_rad = msg.data = u
+            self.pub.publish(msg)
+            if live and sup.last_reason is None:       # real time: stamp -> command out
+                self.stats.sample("sample_to_command").record(self.now_ns() - tel.stamp_ns)
+        self.log_events()
+
+    def log_events(self) -> None:
+        """The Supervisor's state changes, once each (one call site per severity: rclpy's
+        logger refuses a call site whose severity changes)."""
+        log = self.get_logger()
+        for level, text in self.sup.take_events():
+            if level == ERROR:
+                log.error(text)
+            elif level == WARN:
+                log.warning(text)
+            else:
+                log.info(text)
 
     def publish_diagnostics(self) -> None:
         health = self.sup.health()
@@ -128,13 +152,19 @@ class PitchControlNode(GraphNode):
                                                self.get_clock().now().to_msg()))
 
     def on_tick(self) -> None:
-        """Period watchdog: in real time, count ticks with no Imu for more than 2 periods."""
+        """Period watchdog (real time); a served take-over subscription is dropped here."""
         if self.sim:
             return
         safe = self.sup.on_timer(self.now_ns())          # watchdog (docs/telemetry.md)
         if safe is not None:
             self.command_rad = self.msg.data = safe
             self.pub.publish(self.msg)
+        self.log_events()
+        if self.sub_fins is not None and self.sup.u_rad is not None:
+            # it served (a command was given): no 400 Hz deflections for the rest of the run
+            # (destroyed from the timer, not from its own callback)
+            self.destroy_subscription(self.sub_fins)
+            self.sub_fins = None
         now = time.monotonic_ns()
         self.stats.period("tick_timer", self.Ts_ns).record(now)
         if self.last_arrival_ns is not None and now - self.last_arrival_ns > 2 * self.Ts_ns:

@@ -1,8 +1,9 @@
 """sensor: rate sensor Gs(s) of eq. (11) and its integrated pitch (core RateSensor) as a node.
 
 Follows the true rate Q on /pitch_rate/true at the physics rate (FOH between samples),
-and at every controller tick t_k publishes sensor_msgs/Imu stamped t_k with the measured
-rate and pitch (REP-103 signs, ``telemetry.ImuWriter``).
+and every Imu period (``imu_rate_hz``, 100 Hz by default: the law's rate) publishes
+sensor_msgs/Imu stamped with the sample time, carrying the measured rate and pitch
+(REP-103 signs, ``msgs.ImuWriter``).
 
 - sim-time: the i-th rate message is Q(t_i), t_i = i dt; the sample at t_0 is the
   sensor's initial output (as ``sim.closed_loop``).
@@ -16,6 +17,7 @@ import sys
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
+from ..config.loading import check_lockstep_imu
 from ..config.schema import ImuParams
 from ..core.params import SensorParams
 from ..core.sensor import RateSensor
@@ -30,13 +32,16 @@ class SensorNode(GraphNode):
         self.sensor = RateSensor(self.config[SensorParams])
         ip = self.config[ImuParams]
         self.writer = ImuWriter(ip.frame_id, ip.angular_velocity_variance, ip.orientation_variance)
-        self.Ts_ns, self.dt_ns = self.timing.Ts_ns, self.timing.dt_ns
+        self.dt_ns = self.timing.dt_ns
+        self.period_ns = int(round(1e9 / ip.imu_rate_hz))       # a multiple of dt (validated)
+        if self.sim:
+            check_lockstep_imu(ip.imu_rate_hz, self.timing.Ts_ns)
         self.pub = self.loop_publisher(Imu, "imu")
         self.sub = self.loop_subscription(Float64, "rate_true", self.on_rate)
         self.rates = CountedStream(self.dt_ns)           # sim-time: the i-th is Q(t_i)
         self.last_t = None
         self.last_tick = None
-        self.get_logger().info(f"sensor: Imu at {self.timing.rate_hz:g} Hz in frame '{ip.frame_id}', "
+        self.get_logger().info(f"sensor: Imu at {ip.imu_rate_hz:g} Hz in frame '{ip.frame_id}', "
                                f"{'sim-time' if self.sim else 'real time'}")
 
     def on_rate(self, msg: Float64) -> None:
@@ -46,7 +51,7 @@ class SensorNode(GraphNode):
                 rate_m, pitch_m = self.sensor.output()
             else:
                 rate_m, pitch_m = self.sensor.step(t, msg.data)
-            if t % self.Ts_ns == 0:
+            if t % self.period_ns == 0:
                 self.pub.publish(self.writer.message(t, rate_m, pitch_m))
             return
         t = self.grid_time(self.dt_ns)
@@ -56,7 +61,7 @@ class SensorNode(GraphNode):
             return
         self.last_t = t
         rate_m, pitch_m = self.sensor.step(t, msg.data)
-        tick = t // self.Ts_ns
+        tick = t // self.period_ns
         if self.last_tick is None or tick > self.last_tick:
             self.last_tick = tick
             self.pub.publish(self.writer.message(t, rate_m, pitch_m))
