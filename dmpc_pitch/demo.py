@@ -36,6 +36,19 @@ def _newest_mcap(folder: Path, before: set[Path]) -> Path | None:
     return max(new, key=lambda p: p.stat().st_mtime) if new else None
 
 
+def incomplete(path: Path) -> str:
+    """What the recorder says it could not record ('' if complete), from the file itself."""
+    from .analysis.log import LogError, read_log
+
+    try:
+        rec = read_log(path, {}).custom_data.get("dmpc_pitch.recorder") or {}
+    except LogError as exc:
+        return f"unreadable: {exc}"
+    lost = [f"{t} {s.get('dropped', 0)} dropped, {s.get('before_start', 0)} sent before it matched"
+            for t, s in (rec.get("topics") or {}).items() if s.get("dropped") or s.get("before_start")]
+    return "; ".join(lost)
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -64,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"[demo] {ctrl}: {rec} ({rec.stat().st_size / 1e6:.2f} MB, "
               f"{time.monotonic() - t0:.1f} s wall)", flush=True)
+        missing = incomplete(rec)
+        if missing:
+            print(f"[demo] WARNING: the {ctrl} recording is incomplete ({missing}); the report below "
+                  "shows it under 'Recording' (docs/recording.md, 'Known limits')", flush=True)
         recordings.append(rec)
         labels.append(ctrl)
     report_dir = out / "report"

@@ -84,8 +84,9 @@ class Log:
 
     def get(self, topic: str) -> Series:
         if topic not in self.series:
-            raise LogError(f"{self.path.name}: no topic {topic!r}; it has "
-                           + ", ".join(f"{t} ({m}, {n})" for t, (m, n) in sorted(self.available.items())))
+            have = ", ".join(f"{t} ({m}, {n})" for t, (m, n) in sorted(self.available.items()) if n)
+            raise LogError(f"{self.path.name}: no topic {topic!r}; "
+                           + (f"it has {have}" if have else "it has no messages"))
         return self.series[topic]
 
 
@@ -236,10 +237,61 @@ def _channels(summary) -> dict:
             for cid, c in summary.channels.items()}
 
 
-def read_log(path: Path | str, topics: dict | None = None) -> Log:
-    """Read ``path`` once. ``topics``: topic -> tuple of extra field paths (slow types);
-    None reads every topic. Raises LogError with a one-line reason."""
+def recording_files(path: Path | str) -> list[Path]:
+    """The MCAP files of a recording: the file itself, or the files of a rosbag2 directory
+    (``metadata.yaml``'s ``relative_file_paths`` in order: what ``ros2 bag record`` writes,
+    split into several files or not), or a directory's ``*.mcap`` in name order."""
     path = Path(path)
+    if not path.exists():
+        raise LogError(f"{path}: no such file or directory")
+    if path.is_file():
+        return [path]
+    meta = path / "metadata.yaml"
+    if meta.is_file():
+        import yaml
+
+        try:
+            info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information") or {}
+        except (yaml.YAMLError, UnicodeDecodeError, AttributeError) as exc:
+            raise LogError(f"{meta}: not a rosbag2 metadata file ({str(exc).splitlines()[0]})") from None
+        storage = info.get("storage_identifier", "mcap")
+        if storage != "mcap":
+            raise LogError(f"{path}: a rosbag2 directory with {storage!r} storage; this package reads "
+                           "MCAP (ros2 bag convert, or record with -s mcap)")
+        files = [path / f for f in info.get("relative_file_paths") or []]
+        missing = [f.name for f in files if not f.is_file()]
+        if missing:
+            raise LogError(f"{path}: metadata.yaml names {', '.join(missing)}, which is not there")
+        if files:
+            return files
+    files = sorted(path.glob("*.mcap"))
+    if not files:
+        raise LogError(f"{path}: a directory with no .mcap files (expected a rosbag2 directory: "
+                       "metadata.yaml and .mcap files)")
+    return files
+
+
+def read_log(path: Path | str, topics: dict | None = None) -> Log:
+    """Read a recording once (an .mcap file or a rosbag2 directory of split files).
+    ``topics``: topic -> tuple of extra field paths (slow types); None reads every topic.
+    Raises LogError with a one-line reason."""
+    files = recording_files(path)
+    logs = [_read_file(f, topics) for f in files]
+    if len(logs) == 1:
+        return logs[0]
+    series: dict = {}
+    available: dict = {}
+    for lg in logs:
+        for t, s in lg.series.items():
+            series[t] = _merge(series[t], s) if t in series else s
+        for t, (m, n) in lg.available.items():
+            available[t] = (m, available.get(t, (m, 0))[1] + n)
+    custom = next((lg.custom_data for lg in reversed(logs) if lg.custom_data), {})
+    start = min((int(s.log_time_ns[0]) for s in series.values() if len(s)), default=0)
+    return Log(Path(path), series, available, custom, start)
+
+
+def _read_file(path: Path, topics: dict | None) -> Log:
     with _open(path) as f:
         summary = _open_summary(path, f)
         chan = _channels(summary)
@@ -303,15 +355,34 @@ class RawMessages:
 
 
 def read_raw(path: Path | str, topics: list[str] | None = None) -> RawMessages:
-    """Raw messages for replaying (read once, sorted by log time); LogError on bad input."""
-    path = Path(path)
+    """Raw messages for replaying (read once, sorted by log time), from an .mcap file or a
+    rosbag2 directory; LogError on bad input. Channel ids are made unique across files."""
+    parts = [_read_raw_file(f, topics, i) for i, f in enumerate(recording_files(path))]
+    if len(parts) == 1:
+        return parts[0]
+    log = np.concatenate([p.log_time_ns for p in parts])
+    order = np.argsort(log, kind="stable")
+    data = [d for p in parts for d in p.data]
+    return RawMessages({k: v for p in parts for k, v in p.channels.items()}, log[order],
+                       np.concatenate([p.publish_time_ns for p in parts])[order],
+                       np.concatenate([p.channel_id for p in parts])[order],
+                       [data[i] for i in order.tolist()],
+                       min(p.start_ns for p in parts), max(p.end_ns for p in parts))
+
+
+#: channel ids of the i-th file of a split recording are offset by i * CHANNEL_STRIDE
+CHANNEL_STRIDE = 1 << 16
+
+
+def _read_raw_file(path: Path, topics: list[str] | None, index: int) -> RawMessages:
     with _open(path) as f:
         summary = _open_summary(path, f)
         chan = _channels(summary)
         have = {t for t, _ in chan.values()}
         missing = sorted(set(topics or ()) - have)
-        if missing:
-            raise LogError(f"{path.name}: no topic {', '.join(missing)}; it has {', '.join(sorted(have))}")
+        if missing and index == 0:
+            raise LogError(f"{path.name}: no topic {', '.join(missing)}; "
+                           + (f"it has {', '.join(sorted(have))}" if have else "it has no messages"))
         wanted = {cid for cid, (t, _) in chan.items() if topics is None or t in topics}
         logs, pubs, cids, data = [], [], [], []
         for buf, idx in _chunks(path, f, summary, wanted):
@@ -321,15 +392,16 @@ def read_raw(path: Path | str, topics: list[str] | None = None) -> RawMessages:
                 length, _seq, pub = _checked_headers(buf, off, cid, path)
                 logs.append(ent[:, 0].astype(np.int64))
                 pubs.append(pub)
-                cids.append(np.full(off.size, cid, dtype=np.int32))
+                cids.append(np.full(off.size, cid + index * CHANNEL_STRIDE, dtype=np.int64))
                 ends = (off + 31 + length).tolist()
                 data.extend(raw[o:e] for o, e in zip((off + 31).tolist(), ends, strict=True))
     st = summary.statistics
     log = np.concatenate(logs) if logs else np.zeros(0, np.int64)
     order = np.argsort(log, kind="stable")
-    return RawMessages({cid: (summary.channels[cid], chan[cid][1]) for cid in wanted}, log[order],
+    channels = {cid + index * CHANNEL_STRIDE: (summary.channels[cid], chan[cid][1]) for cid in wanted}
+    return RawMessages(channels, log[order],
                        (np.concatenate(pubs) if pubs else np.zeros(0, np.int64))[order],
-                       (np.concatenate(cids) if cids else np.zeros(0, np.int32))[order],
+                       (np.concatenate(cids) if cids else np.zeros(0, np.int64))[order],
                        [data[i] for i in order.tolist()],
                        int(st.message_start_time) if st else 0, int(st.message_end_time) if st else 0)
 

@@ -358,21 +358,39 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
     lim = results[0][0]["fin"]["limit_rad"]
     for s in (1, -1):
         ax.axhline(s * lim, color="r", lw=0.8, ls=":")
+    for i, (_num, arr) in enumerate(results):         # the largest command, marked: a spike at
+        t, u = arr["command"]                          # t = 0 would hide on the axis otherwise
+        if len(u):
+            k = int(np.argmax(np.abs(u)))
+            ax.plot([t[k]], [u[k]], marker="o", ms=5, mfc="none", color=colors[i % len(colors)])
+            ax.annotate(f"{u[k]:+.3g} rad at {t[k]:.2f} s", (t[k], u[k]), textcoords="offset points",
+                        xytext=(8, -12 if u[k] < 0 else 6), fontsize=7, color=colors[i % len(colors)])
+    t_all = np.concatenate([a["command"][0] for _, a in results if len(a["command"][0])] or [np.zeros(1)])
+    span = float(t_all.max() - t_all.min()) or 1.0
+    ax.set_xlim(float(t_all.min()) - 0.02 * span, float(t_all.max()) + 0.02 * span)
+    ax.set_ylim(-1.25 * lim, 1.25 * lim)
     ax.set(xlabel="t [s]", ylabel="fin [rad]", title=f"Fin command and deflection (limit +-{lim:g} rad)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     save(fig, "fins.png")
 
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
+    top = {0: 0.0, 1: 0.0}
     for i, (num, arr) in enumerate(results):
         c = colors[i % len(colors)]
-        for ax, key, unit in ((axs[0], "rate", "(rad/s)^2/Hz"), (axs[1], "command", "rad^2/Hz")):
+        panels = ((axs[0], "rate", "(rad/s)^2/Hz"), (axs[1], "command", "rad^2/Hz"))
+        for j, (ax, key, unit) in enumerate(panels):
             if key in arr and arr[key][0].size > 16:
                 t, x = arr[key]
                 keep = np.concatenate([[True], np.diff(t) > 0])
                 f, p = metrics.spectrum(t[keep], x[keep], segment_s=min(20.0, (t[-1] - t[0]) / 2))
+                shown = f[1:] <= min(f[-1], 10.0)
                 ax.semilogy(f[1:], p[1:], color=c, lw=0.9, label=num["label"])
                 ax.set(xlabel="f [Hz]", ylabel=unit, xlim=(0, min(f[-1], 10.0)))
+                top[j] = max(top[j], float(np.max(p[1:][shown])) if np.any(shown) else 0.0)
+    for j, ax in enumerate(axs):                    # nine decades below the peak, not the rounding floor
+        if top[j] > 0:
+            ax.set_ylim(top[j] * 1e-9, top[j] * 3)
     cut = results[0][0]["spectrum"]["cutoff_hz"]
     for ax, title in zip(axs, ("Pitch-rate spectrum", "Fin-command spectrum"), strict=True):
         ax.axvline(cut, color="r", ls=":", lw=0.8)
@@ -382,19 +400,31 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
     save(fig, "spectra.png")
 
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
+    drawn = [False, False]
     for i, (num, arr) in enumerate(results):
         c = colors[i % len(colors)]
         per = arr["command_period_ms"]
-        if per.size:
+        sim = (num["recording"].get("recorder") or {}).get("clock") == "sim"
+        if per.size and np.ptp(per) > 0:
             axs[0].hist(per, bins=60, color=c, alpha=0.6, label=num["label"])
-        if "latency_ms" in arr and arr["latency_ms"].size:
-            axs[1].hist(arr["latency_ms"], bins=60, color=c, alpha=0.6, label=num["label"])
+            drawn[0] = True
+        lat = arr.get("latency_ms")
+        if not sim and lat is not None and lat.size and np.ptp(lat) > 0:
+            axs[1].hist(lat, bins=60, color=c, alpha=0.6, label=num["label"])
+            drawn[1] = True
     axs[0].set(xlabel="period [ms]", ylabel="count", title="Controller period (command send times)")
     axs[1].set(xlabel="latency [ms]", ylabel="count", title="Sensor stamp to command sent")
-    for ax in axs:
+    for ax, ok, why in ((axs[0], drawn[0], "every period the same (sim time: one command per tick)"),
+                        (axs[1], drawn[1], "sim time: the command is sent at its sample's simulated\n"
+                                           "time (lockstep); latency is a real-time figure")):
         ax.grid(alpha=0.3)
-        ax.set_yscale("log")
-        ax.legend(fontsize=8)
+        if ok:
+            ax.set_yscale("log")
+            ax.legend(fontsize=8)
+        else:
+            ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes, fontsize=9)
+            ax.set_xticks([])
+            ax.set_yticks([])
     save(fig, "timing.png")
     return names
 
@@ -533,8 +563,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"report_{Path(args.recordings[0]).stem}"
     try:
         for p in args.recordings:
-            if not Path(p).is_file():
-                raise LogError(f"{p}: no such file")
+            if not Path(p).exists():
+                raise LogError(f"{p}: no such file or directory")
         r = write_report(args.recordings, out, opts, plots=not args.no_plots)
     except LogError as exc:
         if args.debug:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG
-from .log import LogError, read_log, signal
+from .log import LogError, read_log, recording_files, signal
 from .report import AnalysisOptions, sample_times
 
 
@@ -57,7 +57,7 @@ def recorded_controller(path: Path) -> str | None:
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    with open(path, "rb") as f:
+    with open(recording_files(path)[0], "rb") as f:
         for _s, _ch, m in make_reader(f).iter_messages(topics=["/diagnostics"]):
             for st in ts.deserialize_cdr(m.data, "diagnostic_msgs/msg/DiagnosticArray").status:
                 if st.name.startswith("compensator"):
@@ -175,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"rerun_{Path(args.recording).stem}"
     try:
         if not Path(args.recording).exists():
-            raise LogError(f"{args.recording}: no such file")
+            raise LogError(f"{args.recording}: no such file or directory")
         num, arr = rerun(args.recording, args.controller, args.config, _params(args.param),
                          args.imu, args.reference, args.command)
     except LogError as exc:

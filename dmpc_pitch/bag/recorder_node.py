@@ -100,6 +100,7 @@ class Recorder(DescribedNode):
                                     chunk_bytes=p.chunk_bytes, chunk_period_s=p.chunk_period_s,
                                     fsync=p.fsync)
         self.path = self.writer.path
+        self.writer.write_start_record(dict(clock="sim" if self.sim_time else "system", topics=topics))
         # the launcher starts the loop after this line: every topic of known type is subscribed
         self.get_logger().info(
             f"recording {len(topics)} topics to {self.path} ({p.compression}, chunks <= "

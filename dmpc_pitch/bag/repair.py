@@ -22,10 +22,10 @@ from io import BytesIO
 from pathlib import Path
 
 from .errors import BagError
-from .writer import MCAP_MAGIC, BagWriter
+from .writer import MCAP_MAGIC, START_RECORD, BagWriter
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_DATA_END = 0x0F
+OP_METADATA, OP_DATA_END = 0x0C, 0x0F
 
 
 @dataclass
@@ -35,6 +35,7 @@ class Salvage:
     schemas: dict = field(default_factory=dict)        # id -> mcap Schema
     channels: dict = field(default_factory=dict)       # id -> mcap Channel
     messages: list = field(default_factory=list)       # mcap Message, file order
+    metadata: dict = field(default_factory=dict)       # name -> {key: value} of Metadata records
     complete: bool = False                             # footer reached
     good_bytes: int = 0                                # end of the last intact record
     file_bytes: int = 0
@@ -49,7 +50,7 @@ def _records_in(body_parser, data: bytes):
 
 def scan(path: Path | str) -> Salvage:
     """Every intact record up to the first truncated or damaged one (BagError if not MCAP)."""
-    from mcap.records import Channel, Chunk, Message, Schema
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
     from mcap.stream_reader import breakup_chunk
 
     path = Path(path)
@@ -86,6 +87,9 @@ def scan(path: Path | str) -> Salvage:
                 elif op == OP_MESSAGE:
                     _keep(out, _records_in(lambda s, n=length: Message.read(s, n), body),
                           Schema, Channel, Message)
+                elif op == OP_METADATA:
+                    md = _records_in(Metadata.read, body)
+                    out.metadata[md.name] = dict(md.metadata)
             except Exception as exc:           # damaged record: keep what came before it
                 out.stopped_because = f"damaged record at byte {pos} (opcode 0x{op:02x}): {exc}"
                 break
@@ -133,6 +137,10 @@ def rewrite(salvage: Salvage, dest: Path, source_name: str = "") -> int:
                 offered_qos_profiles=parse_qos(ch.metadata.get("offered_qos_profiles", "")))
         for m in salvage.messages:
             writer.write(conns[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+        start = salvage.metadata.get(START_RECORD)
+        if start is not None:                  # what the recorder said at the start: clock, topics
+            writer.set_custom_data("dmpc_pitch.recorder", json.dumps({**json.loads(start["json"]),
+                                                                      "repaired": True}))
         writer.set_custom_data("dmpc_pitch.finish_bag", json.dumps(dict(
             source=source_name, recovered_messages=len(salvage.messages),
             dropped_tail_bytes=salvage.file_bytes - salvage.good_bytes,

@@ -21,6 +21,7 @@ What this module changes in rosbags' MCAP storage (``McapStorage``):
 
 from __future__ import annotations
 
+import json
 import os
 import struct
 import tempfile
@@ -42,6 +43,9 @@ from .errors import BagError
 from .topics import HEADER_FIRST, TIME_FIRST
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: name of the Metadata record the recorder writes first: its clock and topics, so that a
+#: file cut short (and repaired by finish-bag) still says how it was recorded
+START_RECORD = "dmpc_pitch.recorder.start"
 #: defaults (docs/recording.md): rosbag2's MCAP chunk is 768 KiB; a shorter period bounds
 #: the loss after a kill by time as well as by size
 CHUNK_BYTES = RecorderParams().chunk_bytes
@@ -244,6 +248,18 @@ class McapStorage(McapWriter):
         self.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
         self._chunk_opened_ns = None
 
+    def write_metadata(self, name: str, values: dict[str, str]) -> None:
+        """A Metadata record in the data section, now (outside any chunk), flushed."""
+        rec = BytesIO()
+        write_string(rec, name)
+        body = BytesIO()
+        for k, v in values.items():
+            write_string(body, k)
+            write_string(body, v)
+        rec.write(len(body.getvalue()).to_bytes(4, "little") + body.getvalue())
+        self.bio.write(b"\x0c" + len(rec.getvalue()).to_bytes(8, "little") + rec.getvalue())
+        self.bio.flush()
+
     def close(self, version: int, metadata: str) -> None:
         super().close(version, metadata)
 
@@ -316,6 +332,10 @@ class BagWriter(Writer):
 
     def poll(self, now_ns: int | None = None) -> bool:
         return self.storage.poll(now_ns) if self.storage else False
+
+    def write_start_record(self, values: dict) -> None:
+        """The recorder's start facts (JSON) as the ``START_RECORD`` metadata record."""
+        self.storage.write_metadata(START_RECORD, {"json": json.dumps(values)})
 
     def close(self) -> None:
         """Last chunk, ``rosbag2`` metadata record, summary, footer."""
