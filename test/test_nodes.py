@@ -171,17 +171,52 @@ BAD_START = {
     "relation": ("actuator", ["-p", "physics_rate_hz:=1000.0", "-p", "delay_s:=0.0155"],
                  r"^actuator: bad parameter: physics_rate_hz -> step 0\.001 s: expected a step that divides"),
     "rcl_type": ("sensor", ["-p", "use_sim_time:=5"], r"^sensor: bad parameter: .*use_sim_time"),
+    # ROS 2 precedence would ignore these values silently: the node says so instead
+    "wildcard_shadowed": ("controller", ["--params-file", CONFIGS[0], "--params-file", "{WILD}"],
+                          r"^controller: bad parameter: Tr_s = 2\.0 from .*wild\.yaml \(all nodes\) has no "
+                          r"effect: .*dmpc_nominal\.yaml \(controller\), which sets Tr_s = 7\.0"),
+    "plain_p_shadowed": ("controller", ["--params-file", CONFIGS[0], "-p", "Tr_s:=2.0"],
+                         r"^controller: bad parameter: Tr_s = 2\.0 from -p Tr_s:=2\.0 has no effect"),
+    "later_file_wrong_type": ("controller", ["--params-file", CONFIGS[0], "--params-file", "{WRONG}"],
+                              r"^controller: bad parameter: Tr_s = 'abc': expected a number .*wrong\.yaml"),
+    "p_wrong_type": ("controller", ["--params-file", CONFIGS[0], "-p", "controller:Tr_s:=abc"],
+                     r"^controller: bad parameter: Tr_s = 'abc': expected a number "
+                     r".*-p controller:Tr_s:=abc"),
+    "not_utf8": ("controller", ["--params-file", "{LATIN1}"],
+                 r"^controller: (cannot start|bad parameter): .*(UTF-8|utf-8|octet|byte)"),
+    "own_section_unknown": ("actuator", ["--params-file", "{OWN}"],
+                            r"^actuator: bad parameter: unknown parameter Tr_s "
+                            r"\(from .*own\.yaml \(actuator\)\)"),
 }
+
+
+def _param_files(folder: Path) -> dict[str, str]:
+    """The params files the bad cases above name."""
+    files = {
+        "WILD": "/**:\n  ros__parameters:\n    Tr_s: 2.0\n",
+        "WRONG": "controller:\n  ros__parameters:\n    Tr_s: abc\n",
+        "LATIN1": "controller:\n  ros__parameters:\n    realization: 'compa\xf1ion'\n",
+        "OWN": "actuator:\n  ros__parameters:\n    Tr_s: 2.0\n",
+    }
+    out = {}
+    for key, text in files.items():
+        path = folder / f"{key.lower()}.yaml"
+        path.write_bytes(text.encode("latin-1"))
+        out[key] = str(path)
+    return out
 
 
 @pytest.fixture(scope="module")
 def bad_starts(tmp_path_factory):
     """Start every bad case at once (they stop at once), collect status and output."""
     with free_domain() as d:
-        p = Procs(d, tmp_path_factory.mktemp("bad"))
+        folder = tmp_path_factory.mktemp("bad")
+        files = _param_files(folder)
+        p = Procs(d, folder)
         try:
             for name, (exe, args, _) in BAD_START.items():
-                p.start(name, exe, "--ros-args", *args)
+                p.start(name, exe, "--ros-args", *[files.get(a.strip("{}"), a) if a.startswith("{") else a
+                                                   for a in args])
             results = {name: (p.wait_exit(name, 90.0), p.output(name)) for name in BAD_START}
         finally:
             left = p.close()
@@ -295,6 +330,65 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
         ctx.try_shutdown()
     time.sleep(0.1)
     assert procs.stop("controller", "compensator") == {"controller": 0, "compensator": 0}
+
+
+def test_wildcard_entries_of_other_nodes_pass(procs):  # noqa: F811
+    """A '/**' value this node does not have belongs to another node: passed over."""
+    wild = procs.log_dir / "wild.yaml"
+    wild.write_text("/**:\n  ros__parameters:\n    Tr_s: 2.0\n")
+    procs.start("actuator", "actuator", "--ros-args", "--params-file", CONFIGS[0], "--params-file", str(wild))
+    procs.start("controller", "controller", "--ros-args", "--params-file", str(wild))
+    procs.wait_line("actuator", READY["actuator"], 90.0)
+    procs.wait_line("controller", r"DMPC gains \(designed, H = 5, Tr = 2 s", 90.0)   # its own: taken
+    assert procs.stop("actuator", "controller") == {"actuator": 0, "controller": 0}
+
+
+@pytest.mark.parametrize("exe", ["controller", "recorder", "plant"])
+def test_help_prints_usage_and_starts_nothing(exe, tmp_path):
+    import subprocess
+
+    from dmpc_pitch.config.paths import executable
+
+    p = subprocess.run(executable(exe) + ["--help"], capture_output=True, text=True, cwd=tmp_path,
+                       env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, timeout=120,
+                       check=False)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith(f"usage: ros2 run dmpc_pitch {exe}") and "parameters" in p.stdout
+    assert list(tmp_path.iterdir()) == []                      # nothing written (no recording)
+
+
+def test_empty_lists_are_parameters_ros_tools_can_read(procs):  # noqa: F811
+    """Kxm1, step_times_s, step_values_rad (empty by default) have a value: get and list work."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    procs.start("controller", "controller", "--ros-args", "--params-file", CONFIGS[0])
+    procs.start("reference", "reference", "--ros-args", "--params-file", CONFIGS[0])
+    procs.wait_line("controller", READY["controller"], 90.0)
+    procs.wait_line("reference", READY["reference"], 90.0)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=procs.domain)
+    node = rclpy.create_node("test_empty_lists", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        for target, names in (("controller", ["Kxm1", "Tr_s"]),
+                              ("reference", ["step_times_s", "step_values_rad"])):
+            client = AsyncParameterClient(node, target)
+            assert client.wait_for_services(timeout_sec=60.0)
+            fut = client.get_parameters(names)
+            executor.spin_until_future_complete(fut, timeout_sec=60.0)
+            values = [parameter_value_to_python(v) for v in fut.result().values]
+            assert all(v is not None for v in values), (target, values)     # "Parameter not set" before
+            assert [list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
+                    for v in values][0] in ([], 7.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        ctx.try_shutdown()
+    assert procs.stop("controller", "reference") == {"controller": 0, "reference": 0}
 
 
 def test_config_yaml_is_valid_ros_parameters():
