@@ -24,6 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..config.kinds import NODE_KINDS
 from ..config.schema import NodeConfig, entries
+from ..config.sources import ParamSources
 from ..config.topics import TOPICS
 from ..core.params import ParameterError
 from ..timing.realtime import grid_time
@@ -202,6 +203,11 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
         print(help_text(kind))
         return 0
     stop = stop_request()
+    try:                     # the params files first: one line of ours instead of rcl's two
+        ParamSources.from_ros_args(args)
+    except ParameterError as exc:
+        print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
+        return 2
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl argument / params-file errors
