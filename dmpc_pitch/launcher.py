@@ -155,6 +155,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="topic remap given to every node, e.g. imu:=/telemetry/imu")
     parser.add_argument("--record", metavar="DIR", default=None,
                         help="also run the recorder, writing an MCAP recording into DIR")
+    parser.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                        help="also run the live node: the loop in Foxglove on ws://127.0.0.1:PORT "
+                             "(default 8765; docs/foxglove.md)")
     parser.add_argument("--log-dir", metavar="DIR", default=None,
                         help="where each node's output goes (default: a new temporary directory)")
     parser.add_argument("--stats-dir", metavar="DIR", default=None,
@@ -259,6 +262,12 @@ def plan(args) -> Plan:
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
             [x for r in args.remap for x in ("-r", r)]
         nodes = ["recorder"] + nodes
+    if args.live is not None:           # last: it subscribes only what a client asks for
+        commands["live"] = executable("live") + [
+            "--ros-args", "-p", f"port:={args.live}",
+            "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
+            [x for r in args.remap for x in ("-r", r)]
+        nodes = nodes + ["live"]
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -36,6 +36,9 @@ NODE_KINDS: dict[str, NodeKind] = {k.name: k for k in (
              "records the loop's topics to one MCAP file", loop=False),
     NodeKind("replay", "dmpc_pitch.bag.replay_node",
              "publishes a recording's messages with their timing and QoS", loop=False),
+    NodeKind("live", "dmpc_pitch.nodes.live_node",
+             "serves the loop's topics to Foxglove (WebSocket, ros2msg + CDR) and the controllers' "
+             "run-time parameters", loop=False),
 )}
 
 #: control law -> the controller node that runs it

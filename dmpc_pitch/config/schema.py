@@ -153,6 +153,28 @@ class ReplayParams(Params):
                 raise ParameterError(f"ReplayParams.remap entry {r!r}: expected 'from=to'")
 
 
+@dataclass(frozen=True)
+class LiveParams(Params):
+    """The live node: the loop in Foxglove (docs/foxglove.md)."""
+
+    host: str = spec("127.0.0.1", "", "docs/foxglove.md",
+                     "address the WebSocket server binds to (0.0.0.0: every interface)")
+    port: int = spec(8765, "", "docs/foxglove.md", "TCP port of the WebSocket server (0: any free port, "
+                     "logged)", lo=0, hi=65535)
+    topics: tuple = spec(tuple(LOOP_TOPICS), "", "docs/foxglove.md", "topics served (others than the "
+                         "loop's: type from the graph)", items=str)
+    parameter_nodes: tuple = spec(("controller", "compensator"), "", "docs/foxglove.md",
+                                  "nodes whose run-time parameters the parameter panel shows", items=str)
+    reliable: bool = spec(False, "", "docs/foxglove.md", "subscribe reliable (every sample; the loop's "
+                          "writers then retransmit to the viewer) instead of best effort")
+    queue_depth: int = spec(100, "messages", "docs/foxglove.md", "reader history per topic", lo=1,
+                            hi=100000)
+    message_backlog: int = spec(1024, "messages", "docs/foxglove.md", "queue per client; a client that "
+                                "does not keep up loses the oldest", lo=1, hi=1000000)
+    poll_period_s: float = spec(0.01, "s", "docs/foxglove.md", "batching period of the reader loop",
+                                lo=0.0, lo_open=True, hi=0.1)
+
+
 # --------------------------------------------------------------------------------------
 # The table: node -> groups of described fields
 # --------------------------------------------------------------------------------------
@@ -208,6 +230,7 @@ NODES: dict[str, tuple[Group, ...]] = {
     "reference": (*SHARED, Group(ReferenceParams)),
     "recorder": (Group(RecorderParams),),
     "replay": (Group(ReplayParams),),
+    "live": (Group(LiveParams),),
 }
 assert set(NODES) == set(NODE_KINDS), "every node kind has its parameter groups"
 
