@@ -17,7 +17,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml $(wildcard config/*.yaml launch/*.py)
 
-.PHONY: demo test lint reproduce bench install clean
+.PHONY: demo test lint reproduce bench install clean browser
 
 $(VENV)/.deps: requirements.txt
 	$(PY) -m venv $(VENV)
@@ -38,7 +38,16 @@ install: install/.built
 demo: install
 	$(VENV)/bin/dmpc-pitch demo
 
-test: install
+# headless Chromium for the browser test of the HTML report (Debian's package; skipped there
+# with the reason if it cannot be installed)
+browser:
+	@if [ ! -x /usr/bin/chromium ]; then \
+	    echo "installing chromium (apt-get) for the browser tests"; \
+	    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+	        || echo "chromium could not be installed: the browser tests will skip"; \
+	fi
+
+test: install browser
 	$(VENV)/bin/ruff check .
 	$(VPY) -m pytest -q
 

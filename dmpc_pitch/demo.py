@@ -6,6 +6,7 @@ to MCAP, and analyses both recordings side by side into a report:
 
     out/demo/<controller>.mcap      the recordings (rosbag2-compatible MCAP)
     out/demo/report/report.md       metrics tables and plots (PNG), report.json the numbers
+    out/demo/report/report.html     the same, interactive (zoom, linked time axes), self-contained
 
 It is the launcher (``dmpc-pitch run``) and the analysis (``dmpc-pitch analyze``) chained;
 nothing here that those two commands do not do on their own.
@@ -67,11 +68,12 @@ def run(args: argparse.Namespace) -> int:
         recordings.append(rec)
         labels.append(ctrl)
     report_dir = out / "report"
-    cmd = [sys.executable, "-m", "dmpc_pitch.cli", "analyze", *map(str, recordings), "-o", str(report_dir)]
+    cmd = [sys.executable, "-m", "dmpc_pitch.cli", "analyze", *map(str, recordings), "-o", str(report_dir),
+           "--html"]
     for label in labels:
         cmd += ["--label", label]
     print("[demo] analysing the recordings", flush=True)
     rc = subprocess.call(cmd)
     if rc == 0:
-        print(f"[demo] done: {report_dir / 'report.md'}", flush=True)
+        print(f"[demo] done: {report_dir / 'report.md'} and {report_dir / 'report.html'}", flush=True)
     return rc

@@ -491,8 +491,9 @@ def markdown(results: list[dict], images: list[str]) -> str:
 
 
 def write_report(paths: list, out_dir: Path | str, options: list[AnalysisOptions],
-                 plots: bool = True) -> dict:
-    """Analyse ``paths`` and write report.md, report.json and the plots into ``out_dir``."""
+                 plots: bool = True, html: bool = False) -> dict:
+    """Analyse ``paths`` and write report.md, report.json and the plots into ``out_dir``
+    (``html``: also report.html, interactive and self-contained, ``analysis.html``)."""
     out_dir = Path(out_dir)
     results = [analyze_arrays(p, o) for p, o in zip(paths, options, strict=True)]
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -501,6 +502,10 @@ def write_report(paths: list, out_dir: Path | str, options: list[AnalysisOptions
     (out_dir / "report.md").write_text(markdown(nums, images))
     (out_dir / "report.json").write_text(json.dumps(nums[0] if len(nums) == 1 else
                                                     {"recordings": nums}, indent=1))
+    if html:
+        from .html import write_html
+
+        write_html(results, out_dir / "report.html", markdown(nums, []))
     return dict(report=str(out_dir / "report.md"), json=str(out_dir / "report.json"), images=images,
                 results=nums)
 
@@ -519,6 +524,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=type(getattr(d, f.name)),
                             default=getattr(d, f.name), help=f"default {getattr(d, f.name)!r}")
     parser.add_argument("--no-plots", action="store_true", help="numbers only (report.md + report.json)")
+    parser.add_argument("--html", action="store_true", help="also report.html: the plots interactive "
+                        "(zoom, linked time axes) and the tables, one self-contained file")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
 
 
@@ -535,7 +542,7 @@ def run(args: argparse.Namespace) -> int:
         for p in args.recordings:
             if not Path(p).is_file():
                 raise LogError(f"{p}: no such file")
-        r = write_report(args.recordings, out, opts, plots=not args.no_plots)
+        r = write_report(args.recordings, out, opts, plots=not args.no_plots, html=args.html)
     except LogError as exc:
         if args.debug:
             raise
@@ -553,5 +560,6 @@ def run(args: argparse.Namespace) -> int:
               f"settling {_f(st.get('settling_time_s'))} s, overshoot {_f(st.get('overshoot_pct'))} %; "
               f"tracking RMS {_f(num['tracking']['rms_rad'], scale=1e3)} mrad; "
               f"dropped {num['recording']['dropped_by_sequence']}")
-    print(f"wrote {r['report']}, {r['json']} and {len(r['images'])} plots")
+    print(f"wrote {r['report']}, {r['json']} and {len(r['images'])} plots"
+          + (f"; {out / 'report.html'}" if args.html else ""))
     return 0
