@@ -11,7 +11,8 @@ recorder writes them. It is cached in ``out/bench/`` and reused.
 
 Timed in the same run, both with the file in the page cache: (1)
 ``analysis.report.analyze`` (read once + every number; best of two), (2)
-the same plus the report's plots, (3) the baseline: a plain rosbags ``AnyReader`` loop
+the same plus the report's plots, then ``--html`` (file size, and the time headless
+Chromium takes to draw the page), (3) the baseline: a plain rosbags ``AnyReader`` loop
 that deserializes every message. Prints the times and the ratio (aim: (1) < 15 s and
 at least 5x faster than (3)).
 
@@ -126,6 +127,28 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
                 recorder_cpu_s=cpu)
 
 
+def html_figures(path: Path) -> None:
+    """``analyze --html`` on the recording: time, file size, and the time headless Chromium
+    takes from navigation until every plot is drawn (BokehJS idle), JavaScript errors."""
+    from ..analysis.report import AnalysisOptions, write_report
+    from .browser import Chromium, available
+
+    t = time.perf_counter()
+    write_report([path], CACHE / "report_bench_html", [AnalysisOptions()], plots=False, html=True)
+    page = CACHE / "report_bench_html" / "report.html"
+    line = (f"RESULT analysis html: report.html {page.stat().st_size / 1e6:.2f} MB (BokehJS inlined), "
+            f"analyze + page {time.perf_counter() - t:.2f} s")
+    why = available()
+    if why is None:
+        with Chromium() as browser:
+            loads = [browser.open(page) for _ in range(2)]
+        line += (f", drawn in headless Chromium {min(p.ready_s for p in loads):.2f} s after navigation "
+                 f"(best of 2), JavaScript errors {sum(len(p.errors) for p in loads)}")
+    else:
+        line += f"; no load time ({why})"
+    print(line)
+
+
 def run(args) -> int:
     import tempfile
 
@@ -158,6 +181,7 @@ def run(args) -> int:
     write_report([path], CACHE / "report_bench", [AnalysisOptions()], plots=True)
     t_rep = time.perf_counter() - t
     print(f"  analyze() + report with plots: {t_rep:.2f} s")
+    html_figures(path)
     print("  baseline: rosbags AnyReader + deserialize of every message ...", flush=True)
     t_base, n_base = baseline(path)
     ratio = t_base / t_an

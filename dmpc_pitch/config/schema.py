@@ -173,6 +173,8 @@ class LiveParams(Params):
                                 "does not keep up loses the oldest", lo=1, hi=1000000)
     poll_period_s: float = spec(0.01, "s", "docs/foxglove.md", "batching period of the reader loop",
                                 lo=0.0, lo_open=True, hi=0.1)
+    nice: int = spec(10, "", "docs/foxglove.md", "scheduling niceness added to the process (the loop's "
+                     "nodes run at 0: under CPU contention the viewer yields to them)", lo=0, hi=19)
 
 
 # --------------------------------------------------------------------------------------

@@ -17,6 +17,8 @@ What it costs the loop (docs/foxglove.md has the measurements):
 - Best effort by default: the loop's writers never retransmit to the viewer or wait for
   its acknowledgements (``reliable:=true`` for every sample). /diagnostics is reliable
   transient-local, so a client sees the latest reports at once.
+- Its own process, at a lower scheduling priority (``nice``, default +10): when the two
+  cores are short, the loop's nodes run first and the viewer waits.
 - No executor (as the recorder): the main thread sleeps on a wait set of its
   subscriptions, takes every queued message directly and hands it to its channel
   (``Channel.log`` copies it into the server's per-client queues; the server's own
@@ -35,6 +37,7 @@ message.
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import threading
@@ -96,6 +99,8 @@ class LiveNode(DescribedNode):
 
         p: LiveParams = self.config[LiveParams]
         self.p = p
+        if p.nice:
+            os.nice(p.nice)                # the loop's processes first when the CPU is short
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.topics = {self.resolve_topic_name(t): LOOP_TOPICS.get(t) for t in p.topics}
         self.clock_topic = self.resolve_topic_name(CLOCK)
@@ -278,7 +283,7 @@ class LiveNode(DescribedNode):
 class ParameterBridge(ServerListener):
     """Foxglove's parameter requests (a ``ServerListener``: called on the server's threads)
     answered by the nodes' parameter services, through a node and executor of its own
-    (the live node's main thread never spins)."""
+    that the calling thread spins (the live node's main thread never spins)."""
 
     def __init__(self, owner: DescribedNode, node_names: tuple):
         self.server = None
@@ -294,7 +299,7 @@ class ParameterBridge(ServerListener):
                     key = f"{fq}.{name}"
                     self.table[key] = (n, name, type(e.field.default))
                     self.names.append(key)
-        self.node = self.executor = self.thread = None
+        self.node = self.executor = None
         if not self.table:
             return
         import rclpy
@@ -306,31 +311,19 @@ class ParameterBridge(ServerListener):
         self.clients = {n: AsyncParameterClient(self.node, n) for n, _, _ in self.table.values()}
         self.executor = SingleThreadedExecutor(context=owner.context)
         self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._spin, name="live-parameters", daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:                       # context shut down: the node is ending
-                return
 
     def close(self) -> None:
-        if self.thread is not None:
-            self._stop.set()
-            self.thread.join(timeout=2.0)
-            self.executor.shutdown()
-            self.node.destroy_node()
-            self.thread = None
+        if self.executor is not None:
+            with self.lock:
+                self.executor.shutdown()
+                self.node.destroy_node()
+                self.executor = None
 
     def _call(self, future):
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(PARAM_TIMEOUT_S):
-            return None
-        return future.result()
+        """Spin the parameter node until the answer (under ``lock``: one call at a time; no
+        thread spins while nobody asks, so an idle panel costs nothing)."""
+        self.executor.spin_until_future_complete(future, timeout_sec=PARAM_TIMEOUT_S)
+        return future.result() if future.done() else None
 
     def _get(self, keys: list[str]) -> list:
         """Current values of ``keys`` from their nodes (nodes not running are left out)."""
@@ -359,6 +352,8 @@ class ParameterBridge(ServerListener):
 
     # -- ServerListener --------------------------------------------------------------------
     def on_get_parameters(self, client, param_names: list[str], request_id: str | None = None) -> list:
+        if self.executor is None:
+            return []
         with self.lock:
             return self._get(list(param_names) or self.names)
 
@@ -366,6 +361,8 @@ class ParameterBridge(ServerListener):
         from foxglove import StatusLevel
         from rclpy.parameter import Parameter as RosParameter
 
+        if self.executor is None:
+            return []
         with self.lock:
             keys = []
             for p in parameters:
