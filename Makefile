@@ -15,7 +15,7 @@ export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 export MPLBACKEND := Agg
 export OPENBLAS_NUM_THREADS ?= 1
 
-SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml $(wildcard config/*.yaml launch/*.py)
+SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml $(wildcard config/*.yaml launch/*.py layouts/*)
 
 .PHONY: demo test lint reproduce bench install clean browser
 

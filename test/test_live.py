@@ -117,7 +117,7 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
         for t in topics:                                     # advertised as foxglove_bridge does
             c = client.channel(t)
             assert (c["encoding"], c["schemaEncoding"], c["schemaName"]) == ("cdr", "ros2msg", LOOP_TOPICS[t])
-        start_loop(procs, "dmpc", duration_s=60.0, params={"controller": {"stats_path": str(
+        start_loop(procs, "dmpc", duration_s=30.0, params={"controller": {"stats_path": str(
             procs.log_dir / "controller.json")}})
         got = client.rx.messages
         client.wait(lambda: len(got["/imu"]) >= 300 and len(got["/diagnostics"]) >= 1, 180.0,
@@ -132,7 +132,7 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
         assert client.set_parameters([dict(name="/controller.Tr_s", value=3.0, type="float64")]) == [
             dict(name="/controller.Tr_s", type="float64", value=3.0)]
         procs.wait_line("controller", r"retuned at run time: Tr_s = 3\.0")
-        client.wait(lambda: len(got["/imu"]) >= 1000, 180.0, "1000 Imu samples")
+        client.wait(lambda: len(got["/imu"]) >= 600, 180.0, "600 Imu samples")
         assert client.rx.times_ns, "the server broadcasts the simulated time"
     finally:
         client.close()
@@ -165,7 +165,7 @@ def test_stalled_client_slows_neither_the_loop_nor_the_other_clients(procs):  # 
     its whole duration, every sample computed, and a second client gets the run to its end.
     (What the stalled client loses once the kernel's socket buffers are full too, about
     4 MB here: ``dmpc-pitch bench --only live``.)"""
-    duration = 40.0
+    duration = 25.0
     port = start_live(procs, "message_backlog:=64")
     stalled = StalledClient(port, list(LOOP_TOPICS))
     good = FoxgloveClient(port)

@@ -89,6 +89,17 @@ def clock_ns(data) -> int | None:
     return sec * 1_000_000_000 + nsec
 
 
+def renice(inc: int) -> None:
+    """Add ``inc`` to the niceness of every thread of this process (Linux keeps it per thread:
+    the middleware's threads exist already; threads made later inherit it)."""
+    tasks = os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else [str(os.getpid())]
+    for tid in map(int, tasks):
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + inc))
+        except OSError:                    # a thread that ended meanwhile
+            pass
+
+
 class LiveNode(DescribedNode):
     """Serves the loop's topics to Foxglove clients (module doc)."""
 
@@ -100,7 +111,7 @@ class LiveNode(DescribedNode):
         p: LiveParams = self.config[LiveParams]
         self.p = p
         if p.nice:
-            os.nice(p.nice)                # the loop's processes first when the CPU is short
+            renice(p.nice)                 # the loop's processes first when the CPU is short
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.topics = {self.resolve_topic_name(t): LOOP_TOPICS.get(t) for t in p.topics}
         self.clock_topic = self.resolve_topic_name(CLOCK)
