@@ -145,7 +145,10 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
         stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
         pitches.append(-2.0 * math.atan2(m.orientation.y, m.orientation.w))     # REP-103 -> Theta
         assert m.header.frame_id == "imu_link" and m.linear_acceleration_covariance[0] == -1.0
-        assert log_ns >= stamps[-1] - 10**7        # log time: the simulated time on arrival
+        # log time: the simulated time on arrival (0 before the live node's first /clock:
+        # its clock reader may match the plant seconds after the Imu reader on a busy machine)
+        assert log_ns == 0 or log_ns >= stamps[-1] - 10**7
+    assert sum(1 for log_ns, _ in got["/imu"] if log_ns) >= 0.5 * len(stamps)
     assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
     assert all(s % 10_000_000 == 0 for s in stamps)               # on the 100 Hz grid
     assert 0.0 < max(pitches) < 0.12
