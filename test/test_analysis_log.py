@@ -108,7 +108,7 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
     data[len(data) // 3: len(data) // 3 + 64] = bytes(64)            # zeros inside a chunk
     bad.write_bytes(bytes(data))
     cases["bad.mcap"] = "damaged"
-    cases["missing.mcap"] = "cannot open"
+    cases["missing.mcap"] = "no such file or directory"
     for name, text in cases.items():
         with pytest.raises(LogError) as e:
             read_log(tmp_path / name)
@@ -127,3 +127,70 @@ def test_read_raw_orders_by_log_time_and_keeps_bytes():
     assert len(got) == len(ref["/imu"])
     with pytest.raises(LogError, match="no topic /x; it has"):
         read_raw(SAMPLES[1], ["/x"])
+
+
+def _split_rosbag2_dir(src: Path, folder: Path, parts: int = 2) -> Path:
+    """``src`` as a rosbag2 directory of ``parts`` .mcap files (as ``ros2 bag record`` with a
+    split size writes them), with its metadata.yaml."""
+    from dmpc_pitch.analysis.log import read_raw
+    from dmpc_pitch.bag.writer import BagWriter
+
+    raw = read_raw(src)
+    n = len(raw.data)
+    folder.mkdir()
+    names = []
+    for part, idx in enumerate(range(n * i // parts, n * (i + 1) // parts) for i in range(parts)):
+        name = f"{folder.name}_{part}.mcap"
+        names.append(name)
+        with BagWriter(folder / name) as w:
+            conns = {}
+            for i in idx:
+                cid = int(raw.channel_id[i])
+                ch, msgtype = raw.channels[cid]
+                if cid not in conns:
+                    conns[cid] = w.add_topic(ch.topic, msgtype)
+                w.write(conns[cid], int(raw.log_time_ns[i]), bytes(raw.data[i]), int(raw.publish_time_ns[i]))
+    (folder / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"
+        "  relative_file_paths:\n" + "".join(f"  - {n}\n" for n in names))
+    return folder
+
+
+def test_a_rosbag2_directory_of_split_files_reads_like_the_file(tmp_path):
+    from dmpc_pitch.analysis.log import read_log, read_raw
+
+    src = ROOT / "bags" / "sample_dmpc.mcap"
+    folder = _split_rosbag2_dir(src, tmp_path / "rosbag2_2026_12_15")
+    a, b = read_log(src), read_log(folder)
+    for topic in ("/imu", "/fin/command", "/pitch/true"):
+        np.testing.assert_array_equal(a.series[topic].log_time_ns, b.series[topic].log_time_ns)
+        for f in a.series[topic].fields:
+            np.testing.assert_array_equal(a.series[topic].fields[f], b.series[topic].fields[f])
+    assert read_raw(folder).log_time_ns.size == read_raw(src).log_time_ns.size
+
+
+def test_analyze_and_rerun_take_a_rosbag2_directory(tmp_path):
+    from dmpc_pitch.analysis.report import analyze
+    from dmpc_pitch.analysis.rerun import rerun
+
+    src = ROOT / "bags" / "sample_compensator.mcap"
+    whole = _split_rosbag2_dir(src, tmp_path / "whole", parts=1)
+    folder = _split_rosbag2_dir(src, tmp_path / "bagdir", parts=3)
+    x, y = analyze(whole), analyze(folder)
+    assert x["steps"] == y["steps"] and x["tracking"] == y["tracking"] and x["fin"] == y["fin"]
+    assert x["steps"][0]["settling_time_s"] == analyze(src)["steps"][0]["settling_time_s"]
+    assert rerun(folder, "compensator")[0]["paired"] == rerun(whole, "compensator")[0]["paired"] > 1000
+
+
+def test_a_directory_without_recordings_and_an_empty_file_say_so(tmp_path):
+    from dmpc_pitch.analysis.log import LogError, read_log
+    from dmpc_pitch.bag.writer import BagWriter
+
+    (tmp_path / "empty_dir").mkdir()
+    with pytest.raises(LogError, match="no .mcap files"):
+        read_log(tmp_path / "empty_dir")
+    with BagWriter(tmp_path / "nothing.mcap"):
+        pass
+    log = read_log(tmp_path / "nothing.mcap")
+    with pytest.raises(LogError, match="it has no messages"):
+        log.get("/imu")

@@ -60,6 +60,7 @@ def test_sim_time_graph_run_is_recorded_completely(tmp_path):
                                   timeout=300, check=False)
             assert done.returncode == 0, done.stdout + done.stderr
             (path,) = sorted((tmp_path / "rec").glob("*.mcap"))
+            assert f"[run] recorder: wrote {path}" in done.stdout and "complete" in done.stdout
             mc, meta = by_topic_mcap(path)
             # the observer's executor takes one message per callback: let it catch up
             wait_for(lambda: all(obs.count(t) >= len(mc[t]) for t in OBSERVED), 60.0, "the observer")
@@ -84,6 +85,31 @@ def test_sim_time_graph_run_is_recorded_completely(tmp_path):
     ticks = np.abs(t / 0.01 - np.rint(t / 0.01)) < 1e-9
     assert np.max(np.abs(y[ticks] - off.pitch_rad)) < 1e-12
     assert np.max(np.abs(arr["command"][1] - off.command_rad)) < 1e-12
+    assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, num, off)
+
+
+def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
+    """Half of the file's bytes, repaired by finish-bag: still a sim-time recording (the
+    recorder's start record), analysed like the intact prefix it holds: no missed ticks,
+    commands at their sample times (equal to the offline loop), the re-run pairs every
+    sample it has."""
+    from dmpc_pitch.analysis.rerun import rerun
+    from dmpc_pitch.bag.repair import finish
+
+    cut = tmp_path / "cut.mcap"
+    data = path.read_bytes()
+    cut.write_bytes(data[:len(data) // 2])
+    fixed = tmp_path / "fixed.mcap"
+    finish(cut, fixed)
+    num, arr = analyze_arrays(fixed)
+    assert num["recording"]["recorder"]["clock"] == "sim"
+    assert num["timing"]["command_period"]["missed_ticks"] == 0
+    t, u = arr["command"]
+    k = np.rint(t / 0.01).astype(int)
+    assert t.size > 50 and np.max(np.abs(u - off.command_rad[k])) < 1e-12
+    assert intact["recording"]["recorder"]["clock"] == "sim"
+    numbers, _ = rerun(fixed)
+    assert numbers["paired"] == numbers["samples"] and numbers["diff_max_abs_rad"] < 1e-12
 
 
 def test_real_time_graph_run_is_recorded_from_the_first_message(tmp_path):

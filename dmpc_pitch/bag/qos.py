@@ -60,17 +60,19 @@ def to_rclpy(q: Qos, min_depth: int = 10) -> QoSProfile:
         avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
 
 
-def adapted(offered: list[QoSProfile], depth: int) -> QoSProfile:
+def adapted(offered: list[QoSProfile], depth: int, expect_transient_local: bool = False) -> QoSProfile:
     """The subscription profile that matches all ``offered`` ones and loses least (as rosbag2).
 
     Reliable only if every publisher is reliable, transient-local only if every one is.
-    With no publisher known: reliable, volatile.
+    With no publisher known: reliable, and volatile unless ``expect_transient_local``
+    (the loop's own publishers are transient-local: subscribing so before they appear
+    loses nothing they send before the match).
     """
     rel = ReliabilityPolicy.RELIABLE
-    dur = DurabilityPolicy.VOLATILE
+    dur = DurabilityPolicy.TRANSIENT_LOCAL if expect_transient_local else DurabilityPolicy.VOLATILE
     if offered:
         if any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered):
             rel = ReliabilityPolicy.BEST_EFFORT
-        if all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered):
-            dur = DurabilityPolicy.TRANSIENT_LOCAL
+        tl = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+        dur = DurabilityPolicy.TRANSIENT_LOCAL if tl else DurabilityPolicy.VOLATILE
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)

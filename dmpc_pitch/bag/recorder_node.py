@@ -65,6 +65,7 @@ class Recorder(DescribedNode):
         extra = list(p.types)                                # "topic=pkg/msg/Type" entries
         self.depth = p.queue_depth                           # >= every publisher's history
         self.poll_s = p.poll_period_s
+        self.expect_tl = p.expect_transient_local
         self.types = {t: LOOP_TOPICS[t] for t in topics if t in LOOP_TOPICS}
         for entry in filter(None, extra):
             topic, sep, msgtype = entry.partition("=")
@@ -100,7 +101,7 @@ class Recorder(DescribedNode):
                                     chunk_bytes=p.chunk_bytes, chunk_period_s=p.chunk_period_s,
                                     fsync=p.fsync)
         self.path = self.writer.path
-        self.writer.write_start_record(dict(clock="sim" if self.sim_time else "system", topics=topics))
+        self.writer.write_start_record(dict(clock="sim" if self.sim_time else "system", wanted=topics))
         # the launcher starts the loop after this line: every topic of known type is subscribed
         self.get_logger().info(
             f"recording {len(topics)} topics to {self.path} ({p.compression}, chunks <= "
@@ -111,10 +112,11 @@ class Recorder(DescribedNode):
     def _check_graph(self) -> None:
         """Subscribe to every wanted topic, with a QoS that matches all its publishers.
 
-        A topic of known type is subscribed at once (reliable, volatile: it matches every
-        reliable publisher, so nothing sent after start-up is missed); when publishers
-        are seen that offer transient-local durability (or best effort), a matching
-        subscription is made as rosbag2 does, which also delivers what was sent before.
+        A topic of known type is subscribed at once: reliable, and for the loop's topics
+        transient-local (``expect_transient_local``: this package's nodes publish them so,
+        and the history then arrives with the match: nothing is lost, no second
+        subscription is needed); when publishers are seen whose QoS the subscription does
+        not match (best effort, volatile), a matching one is made as rosbag2 does.
         The old one keeps running for ``SWITCH_S``; sequence numbers seen on either
         are written once.
         """
@@ -134,7 +136,7 @@ class Recorder(DescribedNode):
             sub = self.subs.get(topic)
             if sub is not None and not offered:
                 continue
-            qos = adapted(offered, self.depth)
+            qos = adapted(offered, self.depth, self.expect_tl and topic in LOOP_TOPICS)
             if sub is not None and (sub.qos_profile.reliability, sub.qos_profile.durability) == (
                     qos.reliability, qos.durability):
                 continue

@@ -121,6 +121,11 @@ class RecorderParams(Params):
                             "reader history per topic (at least every publisher's history)", lo=1,
                             hi=1000000)
     fsync: bool = spec(False, "", "docs/recording.md", "fsync every closed chunk")
+    expect_transient_local: bool = spec(True, "", "docs/recording.md",
+                                        "subscribe the loop's topics transient-local before their "
+                                        "publishers are seen (this package's nodes publish them so: "
+                                        "nothing sent before the match is lost); false when "
+                                        "recording only other publishers")
     poll_period_s: float = spec(0.005, "s", "docs/recording.md",
                                 "batching period of the reader loop", lo=0.0, lo_open=True, hi=0.1)
 
