@@ -17,7 +17,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml $(wildcard config/*.yaml launch/*.py layouts/*)
 
-.PHONY: demo test lint reproduce bench install clean browser
+.PHONY: demo test test-load lint reproduce bench install clean browser
 
 $(VENV)/.deps: requirements.txt
 	$(PY) -m venv $(VENV)
@@ -50,6 +50,13 @@ browser:
 test: install browser
 	$(VENV)/bin/ruff check .
 	$(VPY) -m pytest -q
+
+# the suite beside LOAD busy processes (default 4: two per core on two cores), started and
+# ended by the load wrapper itself (each also ends by itself after 2 h)
+LOAD ?= 4
+test-load: install browser
+	$(VENV)/bin/ruff check .
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q
 
 lint: $(VENV)/.deps
 	$(VENV)/bin/ruff check .

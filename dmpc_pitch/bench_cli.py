@@ -37,6 +37,11 @@ def add_arguments(parser) -> None:
                         help="runs the baseline is timed on, scaled to --runs (core: 100)")
     parser.add_argument("--quick", action="store_true",
                         help="short runs (core: 100 runs x 10 s, baseline on 10)")
+    from .bench import graph_bench
+
+    graph_bench.add_suite_arguments(parser.add_argument_group(
+        "graph suite", "real-time runs idle and beside --load busy processes, per executor, "
+                       "and with --rt-priority"))
 
 
 def _load(name: str):

@@ -3,6 +3,7 @@
     dmpc-pitch run [--controller dmpc|compensator] [--config FILE ...] [--sim-time|--real-time]
                    [--duration S] [--physics-rate HZ] [--param NODE:NAME:=VALUE ...]
                    [--remap FROM:=TO ...] [--record DIR] [--log-dir DIR]
+                   [--rt-priority P] [--cpus LIST]
 
 The executables are the ``ros2 run`` ones (``<prefix>/lib/dmpc_pitch/<node>``, found with
 ament_index_python), or ``python -m <module>`` without an install (``config.kinds``).
@@ -32,6 +33,7 @@ from pathlib import Path
 from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
 from .config.paths import executable
 from .config.schema import EXECUTORS
+from .timing.placement import Placement, PlacementError, parse_cpus
 
 RECORD_QUEUE_DEPTH = 2000       # --record: samples each loop publisher keeps (5 s at 400 Hz)
 RECORDER_READY_S = 30.0         # --record: longest wait for the recorder before the loop starts
@@ -73,8 +75,11 @@ class ProcessGroup:
         self.on_line = on_line
         self.procs: dict[str, Managed] = {}
 
-    def start(self, name: str, cmd: list[str], env: dict) -> Managed:
+    def start(self, name: str, cmd: list[str], env: dict, placement: Placement | None = None) -> Managed:
+        """Start ``cmd``; ``placement`` (priority, CPUs) is set in the child before it runs."""
         log_path = self.log_dir / f"{name}.log"
+        if placement is not None and placement.active:
+            cmd = placement.command_prefix() + cmd          # checked in plan()
         popen = subprocess.Popen(_die_with_parent(cmd), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, env=env, start_new_session=True)
         m = Managed(name, popen, log_path)
@@ -164,6 +169,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="each node writes its timing statistics (JSON) here at the end")
     parser.add_argument("--timeout", type=float, default=None, metavar="S",
                         help="wall-clock limit of the run (default: generous, from the duration)")
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                        help="run the loop's nodes (not the recorder or live view) with the SCHED_FIFO "
+                             "real-time policy at priority P (1-99; needs permission)")
+    parser.add_argument("--cpus", default=None, metavar="LIST",
+                        help="pin the loop's nodes to these CPUs (e.g. 1, 0,1, 0-1)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines, no node warnings")
 
 
@@ -175,6 +185,8 @@ class Plan:
     env: dict
     law: str = "dmpc"
     files: list = field(default_factory=list)
+    placement: Placement = field(default_factory=Placement)
+    placed: tuple = ()               # the nodes ``placement`` applies to
 
 
 class UsageError(Exception):
@@ -271,12 +283,19 @@ def plan(args) -> Plan:
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
             [x for r in args.remap for x in ("-r", r)]
         nodes = nodes + ["live"]
+    try:
+        placement = Placement(getattr(args, "rt_priority", None),
+                              parse_cpus(args.cpus) if getattr(args, "cpus", None) else None)
+        placement.check()
+    except PlacementError as exc:
+        raise UsageError(str(exc)) from None
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
-    return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files)
+    return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files,
+                placement=placement, placed=tuple(loop_nodes(law)))
 
 
 def ros_param_value(v) -> str:
@@ -347,13 +366,15 @@ def run(args) -> int:
     mode = "sim-time" if args.sim_time else "real time"
     extra = "".join(f"; --config {Path(f).name}" for f in p.files[1:]) + \
         "".join(f"; --param {t}" for t in args.param)
+    if p.placement.active:
+        extra += f"; {', '.join(p.placed)} at {p.placement.describe()}"
     print(f"[run] {p.law} loop, {mode}, "
           f"{'until stopped' if p.duration_s is None else f'{p.duration_s:g} s'}{extra}; logs in {log_dir}",
           flush=True)
     status, why = 0, "run complete"
     try:
         for node in p.nodes:
-            m = group.start(node, p.commands[node], p.env)
+            m = group.start(node, p.commands[node], p.env, p.placement if node in p.placed else None)
             print(f"[run] started {node} (pid {m.popen.pid})", flush=True)
             if node == "recorder":      # subscribed before any loop node publishes
                 _wait_ready(m, RECORDER_READY_S, lambda: bool(interrupted))

@@ -4,8 +4,13 @@ The same graph as ``dmpc-pitch run`` (dmpc_pitch/launcher.py), for a ROS 2 insta
 ``launch_ros``: one process per node, the nominal params file of the chosen controller (plus
 ``extra_config``, e.g. a robustness corner), ``use_sim_time``, the plant's ``duration_s``.
 When the plant ends the run (``duration_s`` > 0) the whole launch shuts down.
-Not runnable in this repository's environment (no launch packages on PyPI); a test checks
-that it names the same executables and files as the launcher.
+
+Every Node is given ``namespace="/"``: launch_ros writes a Node's dict parameters under
+the node's full name only when name and namespace are both given, and under ``/**``
+otherwise, and a ``/**`` value loses to the params file's own ``plant:`` section whatever
+the order (docs/parameters.md, "Precedence"): ``duration:=10.0`` would not reach the plant.
+The launch packages are not on PyPI; test_launch_file.py emulates how launch_ros builds
+each node's command line and resolves it as rcl does.
 """
 
 import os
@@ -33,9 +38,11 @@ def _nodes(context):
         files.append(extra if os.path.isabs(extra) else os.path.join(share, "config", extra))
     common = [*files, {"use_sim_time": sim}]
     duration = float(LaunchConfiguration("duration").perform(context))
-    plant = Node(package="dmpc_pitch", executable="plant", name="plant", output="screen",
+    # namespace "/": the dicts go under "/plant" etc., not "/**" (module doc)
+    plant = Node(package="dmpc_pitch", executable="plant", name="plant", namespace="/", output="screen",
                  parameters=[*common, {"duration_s": duration}])
-    nodes = [Node(package="dmpc_pitch", executable=exe, name=exe, output="screen", parameters=common)
+    nodes = [Node(package="dmpc_pitch", executable=exe, name=exe, namespace="/", output="screen",
+                  parameters=common)
              for exe in loop_nodes(controller) if exe != "plant"]
     end = RegisterEventHandler(OnProcessExit(target_action=plant,
                                              on_exit=[EmitEvent(event=Shutdown(reason="end of run"))]))

@@ -30,3 +30,26 @@ def test_demo_records_and_analyses_both_controllers(tmp_path):
     assert recs[0]["fin"]["command"]["time_at_limit_s"] == 0.0
     assert (out / "report" / "report.md").read_text().count("|") > 20
     assert list((out / "report").glob("*.png"))
+
+
+def test_the_demo_says_what_an_incomplete_recording_lacks(tmp_path):
+    """A recording whose recorder counted losses is reported, one line per topic; a complete one
+    says nothing; an unreadable one says so."""
+    import json as _json
+
+    from dmpc_pitch.bag.writer import BagWriter
+    from dmpc_pitch.demo import incomplete
+
+    def write(path, topics):
+        w = BagWriter(path)
+        w.open()
+        w.set_custom_data("dmpc_pitch.recorder", _json.dumps(dict(clock="sim", topics=topics)))
+        w.close()
+        return path
+
+    lossy = write(tmp_path / "lossy.mcap", {"/fin/deflection": dict(dropped=15, before_start=650),
+                                            "/imu": dict(dropped=0, before_start=0)})
+    assert incomplete(lossy) == "/fin/deflection 15 dropped, 650 sent before it matched"
+    assert incomplete(write(tmp_path / "whole.mcap", {"/imu": dict(dropped=0, before_start=0)})) == ""
+    (tmp_path / "junk.mcap").write_text("not a recording")
+    assert incomplete(tmp_path / "junk.mcap").startswith("unreadable: ")

@@ -131,6 +131,9 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     (["--controller", "dmpc", "--config", "compensator_nominal.yaml"],
      "--controller dmpc: the params files configure the compensator"),
     (["--param", "controller:limit_rad:=0.04"], "controller: limit_rad = 0.04, the actuator's 0.05"),
+    (["--cpus", "4096"], "--cpus '4096': CPU 4096 is not available"),
+    (["--cpus", "one"], "--cpus 'one': expected CPU numbers"),
+    (["--rt-priority", "0"], "--rt-priority 0: expected 1-99 (SCHED_FIFO)"),
 ])
 def test_bad_arguments_fail_before_anything_starts(capsys, args, message):
     parser = __import__("argparse").ArgumentParser()

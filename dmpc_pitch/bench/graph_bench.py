@@ -29,10 +29,11 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, missed=0, cpu_pct=5.0)
+AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, published_p99_ms=1.0, missed=0, cpu_pct=4.0)
 
 
 # --------------------------------------------------------------------------------------
@@ -61,6 +62,38 @@ def fidelity(duration_s: float = 20.0) -> list[dict]:
                              d_overshoot_pct_pts=m["overshoot_pct"] - ref["overshoot_pct"],
                              d_settling_pct=100.0 * (m["settling_time_s"] / ref["settling_time_s"] - 1.0)))
     return rows
+
+
+# --------------------------------------------------------------------------------------
+# 0. what one Imu costs the controller to read
+# --------------------------------------------------------------------------------------
+def decode_cost(n: int = 20000) -> dict:
+    """Per Imu: rclpy's deserialization + field reading vs the direct CDR reading (us)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Imu
+
+    from ..nodes.msgs import ImuWriter, imu_sample, imu_sample_from_cdr
+
+    data = serialize_message(ImuWriter("imu_link", 1e-6, 1e-6).message(123_456_789, 0.1, 0.05))
+    best = {}
+    for _ in range(3):                                   # best of three: the machine is shared
+        t0 = time.perf_counter()
+        for _ in range(n):
+            imu_sample(deserialize_message(data, Imu))
+        t1 = time.perf_counter()
+        for _ in range(n):
+            imu_sample_from_cdr(data)
+        t2 = time.perf_counter()
+        for k, v in (("rclpy_us", (t1 - t0) / n * 1e6), ("direct_us", (t2 - t1) / n * 1e6)):
+            best[k] = min(best.get(k, math.inf), v)
+    best["ratio"] = best["rclpy_us"] / best["direct_us"]
+    return best
+
+
+def print_decode(d: dict) -> None:
+    print(f"  one Imu read by the controller: rclpy deserialize + fields {d['rclpy_us']:.1f} us, direct CDR "
+          f"reading {d['direct_us']:.1f} us (x{d['ratio']:.1f} less); at 100 Hz "
+          f"{d['rclpy_us'] * 1e-2:.2f} % vs {d['direct_us'] * 1e-2:.2f} % of a core")
 
 
 # --------------------------------------------------------------------------------------
@@ -159,14 +192,61 @@ def offline_speed(rate_hz: float, duration_s: float) -> float:
     return duration_s / (time.perf_counter() - t0)
 
 
-def real_time(executor: str, duration_s: float, work: Path, controller: str = "dmpc") -> dict:
-    from ..timing.stats import from_json
+@dataclass(frozen=True)
+class RtVariant:
+    """One real-time run of the bench: executor, busy processes beside it, placement."""
 
-    tag = f"rt_{executor}_{controller}"
+    executor: str
+    load: int = 0
+    rt_priority: int | None = None
+    cpus: str | None = None
+
+    @property
+    def tag(self) -> str:
+        t = f"{self.executor}_load{self.load}"
+        if self.rt_priority is not None:
+            t += f"_fifo{self.rt_priority}"
+        if self.cpus is not None:
+            t += f"_cpus{self.cpus.replace(',', '+')}"
+        return t
+
+    def label(self) -> str:
+        extra = "".join([f", --rt-priority {self.rt_priority}" if self.rt_priority is not None else "",
+                         f", --cpus {self.cpus}" if self.cpus is not None else ""])
+        return f"{self.executor}, {'idle' if not self.load else f'{self.load} busy'}{extra}"
+
+
+def _recording_losses(rec_dir: Path) -> dict[str, dict]:
+    """Per topic of the recording: messages, sequence gaps (lost between publisher and file)."""
+    from ..analysis.flight import before_first, sequence_gaps
+    from ..analysis.log import read_log
+
+    log = read_log(rec_dir)
+    return {t: dict(count=len(s), gaps=int(sequence_gaps(s.sequence)),
+                    before_first=int(before_first(s.sequence))) for t, s in log.series.items()}
+
+
+def real_time(v: RtVariant, duration_s: float, work: Path, controller: str = "dmpc",
+              record: bool = True) -> dict:
+    """One real-time run of ``v`` (recorded, so the loss per topic is measured too)."""
+    from ..core.params import ActuatorParams, TimingParams
+    from ..timing.stats import from_json
+    from .load import BusyLoad
+
+    tag = f"rt_{controller}_{v.tag}"
     stats_dir = work / tag / "stats"
-    rc, out, sampler = run_graph(["--real-time", "--quiet", "--controller", controller, "--duration",
-                                  str(duration_s), "--executor", executor, "--stats-dir", str(stats_dir)],
-                                 work / tag / "logs", timeout_s=duration_s + 120)
+    args = ["--real-time", "--quiet", "--controller", controller, "--duration", str(duration_s),
+            "--executor", v.executor, "--stats-dir", str(stats_dir)]
+    if v.rt_priority is not None:
+        args += ["--rt-priority", str(v.rt_priority)]
+    if v.cpus is not None:
+        args += ["--cpus", v.cpus]
+    rec_dir = work / tag / "recording"
+    if record:
+        args += ["--record", str(rec_dir)]
+    with BusyLoad(v.load, max_s=duration_s + 300):
+        rc, out, sampler = run_graph(args, work / tag / "logs", timeout_s=duration_s + 120)
+        load_avg = os.getloadavg()[0]
     if rc != 0:
         raise RuntimeError(f"real-time run {tag} failed ({rc}):\n{out[-2000:]}")
     nodes = {n: from_json(d) for n, d in _stats(stats_dir).items()}
@@ -174,13 +254,44 @@ def real_time(executor: str, duration_s: float, work: Path, controller: str = "d
     lasts = [p.times[-1] for s in nodes.values() for p in s.periods.values() if len(p.times)]
     cut = max(firsts) + 2_000_000_000          # every node up, plus 2 s
     end = min(lasts)
-    res = dict(executor=executor, controller=controller, window_s=(end - cut) * 1e-9, nodes={})
+    res = dict(variant=v.label(), executor=v.executor, load=v.load, rt_priority=v.rt_priority, cpus=v.cpus,
+               controller=controller, window_s=(end - cut) * 1e-9, load_avg_1min=load_avg, nodes={})
     cpu = sampler.cpu_between(cut, end)
     for n, s in nodes.items():
         summ = s.summary(since_ns=cut)
         c, dt = cpu.get(n, (math.nan, math.nan))
         res["nodes"][n] = dict(periods=summ["periods"], samples=summ["samples"], counters=summ["counters"],
                                cpu_pct=100.0 * c / dt if dt else math.nan)
+    # loop delay sample -> fin movement is Td unless the command was published a period or
+    # more after its sample (the actuator gives it to a later tick: Td + n Ts) or reached the
+    # actuator after t_k + Td - dt (applied at the next physics step)
+    td_ns, ts_ns = int(round(ActuatorParams().delay_s * 1e9)), TimingParams().Ts_ns
+
+    def after_cut(node, name):
+        smp = nodes[node].samples.get(name) if node in nodes else None
+        return [] if smp is None else [x for x, t in zip(smp.values, smp.times, strict=True) if t >= cut]
+
+    ctl_name = "controller" if controller == "dmpc" else controller
+    published = after_cut(ctl_name, "sample_to_command")
+    applied = after_cut("actuator", "loop_delay")
+    res["loop_delay"] = dict(n=len(published), late_publish=sum(1 for x in published if x >= ts_ns),
+                             late_at_actuator=sum(1 for x in applied if x > td_ns), td_ms=td_ns * 1e-6)
+    res["loop_delay"]["over_td"] = res["loop_delay"]["late_publish"] + res["loop_delay"]["late_at_actuator"]
+    ctl = nodes.get(controller if controller != "dmpc" else "controller")
+    if ctl is not None:
+        c = ctl.counters
+        trips = ctl.samples.get("watchdog_trip")
+        in_window = sum(1 for t in trips.times if cut <= t <= end) if trips is not None else 0
+        res["supervisor"] = dict(watchdog_trips=in_window, watchdog_trips_whole_run=int(
+                                     c.get("supervisor_watchdog_trips", 0)),
+                                 held_ticks=int(c.get("supervisor_held_ticks", 0)),
+                                 refused=int(c.get("supervisor_rejected", 0)),
+                                 accepted=int(c.get("supervisor_accepted", 0)))
+    if record:
+        try:
+            res["recording"] = _recording_losses(rec_dir)
+        except Exception as exc:                 # a bench reports, it does not stop
+            res["recording_error"] = str(exc)
     return res
 
 
@@ -213,40 +324,124 @@ def print_sim(rows, offline: dict):
 
 
 def print_rt(res: dict):
-    print(f"  real time, {res['controller']}, {res['executor']} executor, steady window "
-          f"{res['window_s']:.1f} s:")
-    lat_p99 = []
-    missed = 0
+    print(f"  real time, {res['controller']}, {res['variant']}, steady window {res['window_s']:.1f} s, "
+          f"load average {res['load_avg_1min']:.2f}:")
     for n, d in sorted(res["nodes"].items()):
         parts = []
         for k, p in d["periods"].items():
             parts.append(f"{k} jitter p50/p99/max {p['jitter_p50_ms']:.3f}/{p['jitter_p99_ms']:.3f}/"
                          f"{p['jitter_max_ms']:.3f} ms, missed {p['missed']}")
-            missed += p["missed"]
         for k, s in d["samples"].items():
             parts.append(f"{k} p50/p99/max {s['p50_ms']:.3f}/{s['p99_ms']:.3f}/{s['max_ms']:.3f} ms")
-            if k == "command_latency":
-                lat_p99.append(s["p99_ms"])
-        for k in ("late_commands", "missed_samples", "watchdog_late", "late_steps"):
+        for k in ("late_commands", "watchdog_late", "late_steps"):
             if d["counters"].get(k):
                 parts.append(f"{k} {d['counters'][k]:g}")
         print(f"    {n:<11} CPU {d['cpu_pct']:5.1f} %  " + "; ".join(parts))
-    if lat_p99:
-        print(f"    sample -> fin command at the actuator p99 {lat_p99[0]:.3f} ms: "
-              f"{_ok(lat_p99[0] < AIMS['latency_p99_ms'])} (< {AIMS['latency_p99_ms']} ms); "
-              f"missed timer periods {missed}: {_ok(missed == 0)}; "
-              "100 Hz nodes CPU: " + ", ".join(
-                  f"{n} {d['cpu_pct']:.1f} % {_ok(d['cpu_pct'] < AIMS['cpu_pct'])}"
-                  for n, d in sorted(res["nodes"].items())
-                  if n in ("controller", "compensator", "reference")))
+    if "recording" in res:
+        lost = ", ".join(f"{t} {r['gaps']}" for t, r in sorted(res["recording"].items()))
+        print(f"    recording: messages lost per topic (sequence gaps): {lost}")
+    elif "recording_error" in res:
+        print(f"    recording: unreadable: {res['recording_error']}")
+
+
+def _sample(res: dict, node: str, name: str) -> dict:
+    return res["nodes"].get(node, {}).get("samples", {}).get(name) or {}
+
+
+def summary_row(res: dict) -> dict:
+    """The figures of one run that the comparison table shows."""
+    ctl = "controller" if res["controller"] == "dmpc" else res["controller"]
+    pub, act = _sample(res, ctl, "sample_to_command"), _sample(res, "actuator", "command_latency")
+    missed = {n: sum(p["missed"] for p in d["periods"].values()) for n, d in res["nodes"].items()}
+    ld = res.get("loop_delay", {})
+    rec = res.get("recording", {})
+    return dict(variant=res["variant"], load_avg=res["load_avg_1min"],
+                pub=(pub.get("p50_ms", math.nan), pub.get("p99_ms", math.nan), pub.get("max_ms", math.nan)),
+                act=(act.get("p50_ms", math.nan), act.get("p99_ms", math.nan), act.get("max_ms", math.nan)),
+                over_td=ld.get("over_td", 0), n_delay=ld.get("n", 0),
+                missed=missed, cpu={n: d["cpu_pct"] for n, d in res["nodes"].items()},
+                lost=sum(r["gaps"] for r in rec.values()) if rec else None,
+                lost_by_topic={t: r["gaps"] for t, r in rec.items() if r["gaps"]},
+                trips=res.get("supervisor", {}).get("watchdog_trips", 0),
+                held=res.get("supervisor", {}).get("held_ticks", 0))
+
+
+def print_comparison(results: list[dict]) -> None:
+    """Idle and loaded side by side: one line per run, then the verdicts against the aims."""
+    print("  real time, side by side (steady window; latencies p50/p99/max in ms):")
+    for res in results:
+        r = summary_row(res)
+        ctl = "controller" if res["controller"] == "dmpc" else res["controller"]
+        share = 100.0 * (1 - r["over_td"] / r["n_delay"]) if r["n_delay"] else math.nan
+        missed = ", ".join(f"{n} {m}" for n, m in sorted(r["missed"].items()))
+        cpu = ", ".join(f"{n} {c:.1f}" for n, c in sorted(r["cpu"].items()))
+        lost = "not recorded" if r["lost"] is None else (
+            f"{r['lost']}" + (f" ({', '.join(f'{t} {g}' for t, g in r['lost_by_topic'].items())})"
+                              if r["lost_by_topic"] else ""))
+        print(f"    [{r['variant']}] load avg {r['load_avg']:.2f}")
+        print(f"      sample -> command published {'/'.join(f'{x:.2f}' for x in r['pub'])}, "
+              f"at the actuator {'/'.join(f'{x:.2f}' for x in r['act'])}; loop delay = Td for "
+              f"{share:.3f} % of {r['n_delay']} samples ({r['over_td']} later)")
+        print(f"      missed periods: {missed}; CPU % of a core: {cpu}")
+        print(f"      messages lost (recording, all topics): {lost}; controller: watchdog trips "
+              f"{r['trips']}, Imu samples missed {r['held']}")
+        if res["load"] == 0:
+            c, a = r["cpu"].get(ctl, math.nan), AIMS
+            print(f"      aims (idle): controller CPU {c:.1f} % {_ok(c <= a['cpu_pct'])} "
+                  f"(<= {a['cpu_pct']:g} %); published p99 {_ok(r['pub'][1] < a['published_p99_ms'])} "
+                  f"(< {a['published_p99_ms']:g} ms); at the actuator p99 "
+                  f"{_ok(r['act'][1] < a['latency_p99_ms'])} (< {a['latency_p99_ms']:g} ms); "
+                  f"missed 100 Hz periods {r['missed'].get(ctl, 0)} {_ok(r['missed'].get(ctl, 0) == 0)}")
+        else:
+            print(f"      aims (loaded): loop delay = Td for >= 99.9 %: {_ok(share >= 99.9)}; no spurious "
+                  f"failsafe: {_ok(r['trips'] == 0)}; nothing lost on a reliable topic: "
+                  f"{_ok(r['lost'] == 0)}")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="short runs")
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds per sim-time run")
+    add_suite_arguments(parser)
+
+
+def add_suite_arguments(parser) -> None:
+    """The graph suite's own options (``dmpc-pitch bench`` shows them in their group)."""
     parser.add_argument("--rt-duration", type=float, default=None, help="seconds per real-time run (60)")
     parser.add_argument("--json", default=None, help="also write the figures here")
-    parser.add_argument("--skip", action="append", default=[], choices=("fidelity", "sim", "rt"))
+    parser.add_argument("--skip", action="append", default=[], choices=("decode", "fidelity", "sim", "rt"))
+    parser.add_argument("--load", type=int, default=4, metavar="N",
+                        help="busy processes beside the loaded real-time runs (default 4: two per core "
+                             "on two cores; 0: idle runs only)")
+    parser.add_argument("--executors", default="waitset,events", metavar="LIST",
+                        help="executors of the idle and loaded runs (default waitset,events)")
+    parser.add_argument("--rt-priority", type=int, default=50, metavar="P",
+                        help="SCHED_FIFO priority of the loaded run with --rt-priority (default 50; 0: no "
+                             "such run)")
+
+
+def rt_variants(args) -> list[RtVariant]:
+    """Idle per executor; under ``--load`` per executor, then the first executor with
+    ``--rt-priority`` (skipped, with the OS's reason, where the OS refuses it)."""
+    from ..config.schema import EXECUTORS
+    from ..timing.placement import Placement, PlacementError
+
+    executors = [e.strip() for e in str(getattr(args, "executors", "waitset,events")).split(",") if e.strip()]
+    bad = [e for e in executors if e not in EXECUTORS]
+    if bad or not executors:
+        raise RuntimeError(f"--executors {getattr(args, 'executors', '')!r}: expected some of "
+                           f"{', '.join(EXECUTORS)}")
+    load = int(getattr(args, "load", 4) or 0)
+    out = [RtVariant(e) for e in executors]
+    if load > 0:
+        out += [RtVariant(e, load) for e in executors]
+        prio = int(getattr(args, "rt_priority", 50) or 0)
+        if prio:
+            try:
+                Placement(prio).check()
+                out.append(RtVariant(executors[0], load, rt_priority=prio))
+            except PlacementError as exc:
+                print(f"  (no run with --rt-priority {prio}: {exc})", flush=True)
+    return out
 
 
 def run(args) -> int:
@@ -258,6 +453,9 @@ def run(args) -> int:
     print(f"  (logs and stats in {work}; ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})", flush=True)
     out: dict = {}
     try:
+        if "decode" not in skip:
+            out["decode"] = decode_cost()
+            print_decode(out["decode"])
         if "fidelity" not in skip:
             print("  fidelity of the physics step (offline) ...", flush=True)
             out["fidelity"] = fidelity(10.0 if quick else 20.0)
@@ -282,11 +480,12 @@ def run(args) -> int:
                   f"{_ok(default['speed'] >= AIMS['sim_speed'])} (>= {AIMS['sim_speed']}x)")
         if "rt" not in skip:
             out["rt"] = []
-            for ex in ("events", "single"):
-                print(f"  real-time run: {ex} executor, {rt_d:g} s ...", flush=True)
-                res = real_time(ex, rt_d, work)
+            for v in rt_variants(args):
+                print(f"  real-time run: {v.label()}, {rt_d:g} s ...", flush=True)
+                res = real_time(v, rt_d, work)
                 out["rt"].append(res)
                 print_rt(res)
+            print_comparison(out["rt"])
     except RuntimeError as exc:
         print(f"  graph bench failed: {exc}", file=sys.stderr)
         return 1

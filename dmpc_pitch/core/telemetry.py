@@ -38,6 +38,7 @@ REASONS = (
     "stamp_backwards",  # stamp not later than the last accepted one
     "stamp_jump",       # stamp ahead of the arrival clock (latency and step, see _stamp_reason)
     "stamp_age",        # |arrival - stamp| above max_stamp_age_s (when that rule is on)
+    "undecodable",      # the message's bytes are not an Imu (counted by the node that reads them)
 )
 
 AXES = ("x", "y", "z")
@@ -254,6 +255,10 @@ class TelemetryFilter:
         """The smallest arrival - stamp of the samples since the last (re)start: the offset
         of the telemetry's clock from the node's (plus the transport latency); None before."""
         return self._min_latency_ns if self.last is not None else None
+
+    def undecodable(self, detail: str) -> Verdict:
+        """A message that could not be read at all: refused and counted like the others."""
+        return self._refuse("undecodable", detail)
 
     def _refuse(self, reason: str, detail: str = "") -> Verdict:
         self.counts[reason] += 1

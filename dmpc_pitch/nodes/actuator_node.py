@@ -9,9 +9,12 @@ The delay is measured from the sample time t_k of the command, not from its arri
 - sim-time: the k-th command received is u(k), issued at t_k = k Ts; delta_a(t_i) is
   published as soon as every command it depends on (t_k <= t_i - Td) has arrived, so the
   physics runs ahead of the controller by up to Td and the result equals the offline loop;
-- real time: a command is attributed to the controller tick it arrived in
-  (t_k = floor(arrival / Ts) Ts); if it arrives later than t_k + Td - dt it takes effect
-  at the next physics step instead of t_k + Td (counted as ``late_commands``).
+- real time: a command is attributed to the controller tick it was published in
+  (t_k = floor(publish time / Ts) Ts, the DDS source timestamp; with the ``events``
+  executor, which gives no message info, the tick it arrived in); if it arrives later than
+  t_k + Td - dt it takes effect at the next physics step instead of t_k + Td (counted as
+  ``late_commands``). The controller counts the commands it published a period or more
+  after their sample (``late_publish``): those belong to a later tick.
 """
 
 from __future__ import annotations
@@ -37,7 +40,10 @@ class ActuatorNode(GraphNode):
         self.Ts_ns, self.dt_ns = self.timing.Ts_ns, self.timing.dt_ns
         self.pub = self.loop_publisher(Float64, "deflection")
         self.msg = Float64()
-        self.sub = self.loop_subscription(Float64, "command", self.on_command)
+        if self.sim or self.runtime.executor == "events":
+            self.sub = self.loop_subscription(Float64, "command", self.on_command)
+        else:
+            self.sub = self.loop_subscription(Float64, "command", self.on_command_info)
         self.get_logger().info(f"actuator: Td = {p.delay_s * 1e3:g} ms, limit = {p.limit_rad:g} rad, "
                                f"{self.timing.physics_rate_hz:g} Hz, "
                                f"{'sim-time' if self.sim else 'real time'}")
@@ -71,15 +77,20 @@ class ActuatorNode(GraphNode):
         self.pub.publish(self.msg)
 
     # -- both ----------------------------------------------------------------------------
-    def on_command(self, msg: Float64) -> None:
+    def on_command_info(self, msg: Float64, info: dict) -> None:
+        self.on_command(msg, info.get("source_timestamp"))
+
+    def on_command(self, msg: Float64, published_ns: int | None = None) -> None:
         if self.sim:
             self.act.command(self.gate.command_time(), msg.data)
             self.publish_allowed()
             return
         arrival = self.now_ns()
-        t_k = self.attribution.tick_of(arrival)
+        t_k = self.attribution.tick_of(published_ns if published_ns else arrival)
         self.act.command(t_k, msg.data)
         self.stats.sample("command_latency").record(arrival - t_k)
+        if published_ns:
+            self.stats.sample("transport").record(arrival - published_ns)
         applied, late = self.attribution.applied_at(t_k, self.act.t_ns, self.started)
         if late:
             self.stats.count("late_commands")

@@ -108,9 +108,11 @@ class GraphNode(DescribedNode):
     def loop_publisher(self, msg_type, key: str):
         return self.create_publisher(msg_type, TOPICS[key].name, publisher_qos(self.runtime.queue_depth))
 
-    def loop_subscription(self, msg_type, key: str, callback, sensor_data: bool = False):
+    def loop_subscription(self, msg_type, key: str, callback, sensor_data: bool = False, raw: bool = False):
+        """``raw``: the callback gets the serialized bytes (the node decodes them itself)."""
         return self.create_subscription(msg_type, TOPICS[key].name, callback,
-                                        subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data))
+                                        subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data),
+                                        raw=raw)
 
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:

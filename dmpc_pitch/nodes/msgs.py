@@ -8,13 +8,22 @@ Roll and yaw (and their rates) are zero by the longitudinal model and reported w
 same variance as pitch. Linear acceleration is not produced: its covariance element 0
 is -1 (Imu.msg: "no estimate"), the rest zero.
 
-Controller side (``imu_sample``): the fields the core TelemetryFilter validates, as plain
-numbers; ``diagnostic_array``: the Supervisor's Health as a DiagnosticArray.
+Controller side (``imu_sample_from_cdr``, ``imu_sample``): the fields the core
+TelemetryFilter validates, as plain numbers; ``diagnostic_array``: the Supervisor's Health
+as a DiagnosticArray.
+
+The controller takes its Imu serialized and reads the fields straight from the CDR bytes
+(``imu_sample_from_cdr``): rclpy's deserialization builds a message of nine objects and
+three numpy arrays per sample, about ten times the cost of the telemetry checks and the
+law together. The layout is fixed (Imu.msg: a header with one string, then 37 float64);
+anything else (another encapsulation, a short buffer) goes through rclpy's
+deserializer, so the result is the same either way (tested on random messages).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Imu
@@ -48,6 +57,34 @@ class ImuWriter:
         m.orientation.y = math.sin(half)
         m.orientation.w = math.cos(half)
         return m
+
+
+#: CDR encapsulation kinds (XCDR1, plain) -> struct byte order
+_CDR_ORDER = {b"\x00\x00": ">", b"\x00\x01": "<"}
+_HEAD = {o: struct.Struct(o + "iII") for o in "<>"}        # stamp.sec, stamp.nanosec, len(frame_id)
+_BODY = {o: struct.Struct(o + "37d") for o in "<>"}        # orientation .. linear_acceleration_covariance
+
+
+def imu_sample_from_cdr(data: bytes) -> ImuSample:
+    """``imu_sample`` of a serialized Imu, read from the bytes (module doc)."""
+    order = _CDR_ORDER.get(bytes(data[:2]))
+    if order is not None and len(data) >= 16:
+        sec, nsec, n = _HEAD[order].unpack_from(data, 4)
+        body = 4 + ((12 + n + 7) & ~7)                       # doubles are 8-aligned after the header
+        if n >= 1 and body + 296 <= len(data) and data[16 + n - 1] == 0:
+            try:
+                frame = bytes(data[16:16 + n - 1]).decode()
+            except UnicodeDecodeError:
+                frame = None
+            if frame is not None:
+                v = _BODY[order].unpack_from(data, body)
+                # orientation x y z w, its covariance [0], angular velocity x y z, its covariance [0]
+                return ImuSample(stamp_ns=sec * 1_000_000_000 + nsec, frame_id=frame, qx=v[0], qy=v[1],
+                                 qz=v[2], qw=v[3], orientation_cov0=v[4], wx_rad_s=v[13], wy_rad_s=v[14],
+                                 wz_rad_s=v[15], rate_cov0=v[16])
+    from rclpy.serialization import deserialize_message
+
+    return imu_sample(deserialize_message(bytes(data), Imu))
 
 
 def imu_sample(msg) -> ImuSample:

@@ -32,7 +32,7 @@ from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..core.supervisor import ERROR, WARN, Supervisor
 from ..timing.lockstep import SamplePairing
 from .base import GraphNode, publisher_qos
-from .msgs import diagnostic_array, imu_sample
+from .msgs import diagnostic_array, imu_sample_from_cdr
 
 
 class PitchControlNode(GraphNode):
@@ -46,7 +46,8 @@ class PitchControlNode(GraphNode):
                               lockstep=self.sim)
         self.pub = self.loop_publisher(Float64, "command")
         self.msg = Float64()
-        self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True)
+        # serialized: read straight from the bytes (msgs.imu_sample_from_cdr)
+        self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True, raw=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
         self.pairing = SamplePairing(self._tick_index)
         self.command_rad = 0.0
@@ -91,8 +92,15 @@ class PitchControlNode(GraphNode):
     def on_pitch(self, msg: Float64) -> None:
         self.sup.on_pitch(msg.data, self.now_ns())
 
-    def on_imu(self, msg: Imu) -> None:
-        tel = imu_sample(msg)
+    def on_imu(self, data: bytes) -> None:
+        try:
+            tel = imu_sample_from_cdr(data)
+        except Exception as exc:          # not an Imu rclpy can read: refused, counted, never a crash
+            self.stats.count("undecodable_samples")
+            self.sup.filter.undecodable(str(exc))
+            self.get_logger().warning(f"Imu sample refused: undecodable ({len(data)} bytes): {exc}",
+                                      throttle_duration_sec=1.0)
+            return
         if not self.sim:
             self.last_arrival_ns = time.monotonic_ns()
             self.compute(tel, True)
@@ -131,7 +139,10 @@ class PitchControlNode(GraphNode):
             self.command_rad = msg.data = u
             self.pub.publish(msg)
             if live and sup.last_reason is None:       # real time: stamp -> command out
-                self.stats.sample("sample_to_command").record(self.now_ns() - tel.stamp_ns)
+                late_ns = self.now_ns() - tel.stamp_ns
+                self.stats.sample("sample_to_command").record(late_ns)
+                if late_ns >= self.Ts_ns:            # the actuator gives it to a later tick
+                    self.stats.count("late_publish")
         self.log_events()
 
     def log_events(self) -> None:
@@ -151,11 +162,20 @@ class PitchControlNode(GraphNode):
         self.diag_pub.publish(diagnostic_array(health, self.diag_name, self.sub_imu.topic_name,
                                                self.get_clock().now().to_msg()))
 
+    def close(self) -> None:
+        """The Supervisor's counters (trips, refusals, held ticks, ...) go into the stats too."""
+        self.stats.counters.update({f"supervisor_{k}": v for k, v in self.sup.values().items()
+                                    if isinstance(v, (int, float)) and not isinstance(v, bool)})
+        super().close()
+
     def on_tick(self) -> None:
         """Period watchdog (real time); a served take-over subscription is dropped here."""
         if self.sim:
             return
+        trips = self.sup.counts["watchdog_trips"]
         safe = self.sup.on_timer(self.now_ns())          # watchdog (docs/telemetry.md)
+        if self.sup.counts["watchdog_trips"] != trips:   # when: a bench tells start/end from the run
+            self.stats.sample("watchdog_trip").record(0)
         if safe is not None:
             self.command_rad = self.msg.data = safe
             self.pub.publish(self.msg)

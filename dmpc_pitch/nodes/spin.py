@@ -15,6 +15,8 @@ locks; the choice changes only what the middleware costs.
 
 from __future__ import annotations
 
+import inspect
+
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -29,6 +31,7 @@ class WaitSetLoop:
         self.node = node
         self._ws = None
         self._counts = None
+        self._with_info: dict[int, bool] = {}
 
     def add_node(self, node) -> None:            # executor interface
         if node is not self.node:
@@ -112,20 +115,38 @@ class WaitSetLoop:
             except StopIteration:
                 pass
 
-    @staticmethod
-    def _take_all(sub) -> None:
-        """Every message the subscription holds, each to its (message-only) callback, in order."""
+    def _take_all(self, sub) -> None:
+        """Every message the subscription holds, each to its callback, in order (with the
+        message info, a dict, if the callback takes two arguments, as rclpy does)."""
         take, mt, raw, cb = sub.handle.take_message, sub.msg_type, sub.raw, sub.callback
+        with_info = self._with_info.get(id(sub))
+        if with_info is None:
+            with_info = self._with_info[id(sub)] = takes_message_info(cb)
         while True:
             with sub.handle:
                 taken = take(mt, raw)
             if taken is None:
                 return
-            cb(taken[0])
+            if with_info:
+                cb(taken[0], taken[1])
+            else:
+                cb(taken[0])
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         self._ws = None
         return True
+
+
+def takes_message_info(callback) -> bool:
+    """rclpy's rule: a callback that cannot take one argument but takes two gets the info."""
+    sig = inspect.signature(callback)
+    try:
+        sig.bind(object())
+        return False
+    except TypeError:
+        pass
+    sig.bind(object(), object())
+    return True
 
 
 def make_spinner(kind: str, node):

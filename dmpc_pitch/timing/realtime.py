@@ -13,9 +13,10 @@ def grid_time(now_ns: int, period_ns: int) -> int:
 
 
 class CommandAttribution:
-    """The actuator's rule: a command belongs to the controller tick it arrived in.
+    """The actuator's rule: a command belongs to the controller tick it was published in.
 
-    t_k = floor(arrival / Ts) Ts (never before the previous command's); it reaches Ga at
+    t_k = floor(t / Ts) Ts of its publish time t (or arrival, where that is not known),
+    never before the previous command's; it reaches Ga at
     t_k + Td, unless the deflection for that time has already been computed (the command
     came later than t_k + Td - dt): then at the next physics step, counted as late.
     """
@@ -24,8 +25,8 @@ class CommandAttribution:
         self.Ts_ns, self.dt_ns, self.delay_ns = int(Ts_ns), int(dt_ns), int(delay_ns)
         self.last_ns: int | None = None
 
-    def tick_of(self, arrival_ns: int) -> int:
-        t_k = grid_time(arrival_ns, self.Ts_ns)
+    def tick_of(self, t_ns: int) -> int:
+        t_k = grid_time(t_ns, self.Ts_ns)
         if self.last_ns is not None and t_k < self.last_ns:
             t_k = self.last_ns
         self.last_ns = t_k

@@ -1,0 +1,67 @@
+"""Imu bytes -> numbers: the controller's direct CDR reading equals rclpy's deserialization."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu
+
+from dmpc_pitch.nodes.msgs import ImuWriter, imu_sample, imu_sample_from_cdr
+
+FIELDS = ("stamp_ns", "frame_id", "qx", "qy", "qz", "qw", "orientation_cov0", "wx_rad_s", "wy_rad_s",
+          "wz_rad_s", "rate_cov0")
+
+
+def _same(a, b) -> bool:
+    """Field by field, floats by their bits (NaN payloads and -0.0 included)."""
+    for f in FIELDS:
+        x, y = getattr(a, f), getattr(b, f)
+        if isinstance(x, float):
+            if struct.pack("<d", x) != struct.pack("<d", y):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(sec=st.integers(-2**31, 2**31 - 1), nsec=st.integers(0, 2**32 - 1),
+       frame=st.text(max_size=40), vals=st.lists(floats, min_size=37, max_size=37))
+def test_direct_reading_equals_rclpy(sec, nsec, frame, vals):
+    m = Imu()
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nsec, frame
+    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = vals[0:4]
+    m.orientation_covariance = vals[4:13]
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = vals[13:16]
+    m.angular_velocity_covariance = vals[16:25]
+    m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = vals[25:28]
+    m.linear_acceleration_covariance = vals[28:37]
+    data = serialize_message(m)
+    assert _same(imu_sample_from_cdr(data), imu_sample(deserialize_message(data, Imu)))
+
+
+def test_the_sensors_messages_read_back():
+    w = ImuWriter("imu_link", 1e-6, 2e-6)
+    data = serialize_message(w.message(12_345_678_901, 0.25, -0.05))
+    s = imu_sample_from_cdr(data)
+    assert s.stamp_ns == 12_345_678_901 and s.frame_id == "imu_link"
+    assert s.wy_rad_s == -0.25 and s.rate_cov0 == 1e-6 and s.orientation_cov0 == 2e-6
+    assert math.isclose(s.qy, math.sin(0.025)) and math.isclose(s.qw, math.cos(0.025))
+
+
+def test_other_encodings_go_through_rclpy_and_garbage_raises():
+    data = bytearray(serialize_message(ImuWriter("imu", 1e-6, 1e-6).message(5, 0.1, 0.0)))
+    xcdr2 = bytes([0, 7]) + bytes(data[2:])          # not plain CDR: the direct reading stands aside
+    with pytest.raises(Exception):                    # noqa: B017 - rclpy's own error, whatever it is
+        imu_sample_from_cdr(xcdr2[:20])
+    for bad in (b"", b"\x00\x01\x00\x00", bytes(data[:40]), b"\x00\x01\x00\x00" + b"\xff" * 12):
+        with pytest.raises(Exception):                # noqa: B017
+            imu_sample_from_cdr(bad)

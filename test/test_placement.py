@@ -1,0 +1,109 @@
+"""Scheduling priority and CPU affinity of the loop's nodes; the load generator."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+from ros_helpers import free_domain, ros_env
+
+from dmpc_pitch.bench.load import BusyLoad
+from dmpc_pitch.timing.placement import Placement, PlacementError, parse_cpus
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+WRAPPERS = {"setpriv", "taskset", "chrt"}
+
+
+def _wait_exec(pid: int) -> None:
+    """Until the process runs the node, past the setpriv/taskset/chrt words that exec it."""
+    for _ in range(10000):                               # a hang guard, not a deadline
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                argv0 = f.read().split(b"\0")[0].decode()
+        except OSError:
+            return
+        if argv0 and os.path.basename(argv0) not in WRAPPERS:
+            return
+        time.sleep(0.001)
+
+
+def test_cpu_lists_parse_and_unknown_cpus_are_refused():
+    have = sorted(os.sched_getaffinity(0))
+    assert parse_cpus(str(have[0])) == {have[0]}
+    if len(have) > 1:
+        assert parse_cpus(f"{have[0]}-{have[1]}") == {have[0], have[1]}
+        assert parse_cpus(f"{have[0]},{have[1]}") == {have[0], have[1]}
+    for bad in ("", "a", "1-0", "-1", "0,,1"):
+        with pytest.raises(PlacementError, match="expected CPU numbers"):
+            parse_cpus(bad)
+    with pytest.raises(PlacementError, match="is not available"):
+        parse_cpus("4096")
+    with pytest.raises(PlacementError, match="expected 1-99"):
+        Placement(rt_priority=100)
+
+
+def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
+    p = Placement(rt_priority=10, cpus=frozenset({min(os.sched_getaffinity(0))}))
+    try:
+        p.check()
+    except PlacementError as exc:
+        pytest.skip(f"this machine does not allow it: {exc}")
+    cpu = min(os.sched_getaffinity(0))
+    with free_domain() as domain:
+        cmd = [sys.executable, "-m", "dmpc_pitch.launcher", "--real-time", "--duration", "3",
+               "--rt-priority", "10", "--cpus", str(cpu), "--record", str(tmp_path / "rec"),
+               "--log-dir", str(tmp_path / "logs")]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env=ros_env(domain, tmp_path), start_new_session=True)
+        seen, out = {}, []
+        try:
+            for line in proc.stdout:                     # each node is checked when it is started
+                out.append(line)
+                m = re.search(r"started (\w+) \(pid (\d+)\)", line)
+                if m and _alive(int(m.group(2))):
+                    pid = int(m.group(2))
+                    _wait_exec(pid)
+                    try:
+                        seen[m.group(1)] = (os.sched_getscheduler(pid), os.sched_getaffinity(pid),
+                                            os.sched_getparam(pid).sched_priority)
+                    except ProcessLookupError:
+                        pass
+            rc = proc.wait(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    text = "".join(out)
+    assert rc == 0, text
+    assert "at SCHED_FIFO priority 10, CPUs" in text, text
+    for node in ("plant", "sensor", "actuator", "controller", "reference"):
+        assert seen[node] == (os.SCHED_FIFO, {cpu}, 10), (node, seen)
+    assert seen["recorder"][0] == os.SCHED_OTHER, seen
+
+
+def test_busy_load_starts_and_ends_its_processes():
+    with BusyLoad(2, max_s=60) as load:
+        pids = load.pids
+        assert len(pids) == 2 and all(_alive(p) for p in pids)
+    assert not any(_alive(p) for p in pids)
+
+
+def test_the_load_wrapper_returns_the_commands_status_and_ends_the_load():
+    r = subprocess.run([sys.executable, "-m", "dmpc_pitch.bench.load", "1", "--max-s", "60", "--",
+                        sys.executable, "-c", "import sys; sys.exit(3)"],
+                       capture_output=True, text=True, timeout=120, check=False)
+    assert r.returncode == 3, r.stdout + r.stderr
+    pids = [int(x) for x in re.search(r"pids ([\d, ]+)\)", r.stdout).group(1).split(", ")]
+    assert not any(_alive(p) for p in pids)
