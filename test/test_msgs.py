@@ -65,3 +65,19 @@ def test_other_encodings_go_through_rclpy_and_garbage_raises():
     for bad in (b"", b"\x00\x01\x00\x00", bytes(data[:40]), b"\x00\x01\x00\x00" + b"\xff" * 12):
         with pytest.raises(Exception):                # noqa: B017
             imu_sample_from_cdr(bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(t_ns=st.integers(0, 2**62), rate=floats, pitch=st.floats(-3.0, 3.0),
+       frame=st.text(max_size=30), var=st.floats(0.0, 1.0))
+def test_the_sensors_packed_bytes_are_the_message(t_ns, rate, pitch, frame, var):
+    """What the sensor publishes (packed directly) decodes, with rclpy, to the message it means."""
+    w = ImuWriter(frame, var, 2 * var)
+    data = w.cdr(t_ns, rate, pitch)
+    got, want = deserialize_message(data, Imu), w.message(t_ns, rate, pitch)
+    assert _same(imu_sample(got), imu_sample(want))
+    assert list(got.linear_acceleration_covariance) == list(want.linear_acceleration_covariance)
+    assert list(got.angular_velocity_covariance) == list(want.angular_velocity_covariance)
+    assert list(got.orientation_covariance) == list(want.orientation_covariance)
+    assert (got.linear_acceleration.x, got.linear_acceleration.y, got.linear_acceleration.z) == (0, 0, 0)
+    assert len(data) == len(serialize_message(want))

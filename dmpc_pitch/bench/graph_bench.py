@@ -68,32 +68,34 @@ def fidelity(duration_s: float = 20.0) -> list[dict]:
 # 0. what one Imu costs the controller to read
 # --------------------------------------------------------------------------------------
 def decode_cost(n: int = 20000) -> dict:
-    """Per Imu: rclpy's deserialization + field reading vs the direct CDR reading (us)."""
+    """Per Imu [us]: the controller's reading (rclpy deserialization + fields vs the direct
+    CDR reading) and the sensor's writing (rclpy serialization vs the packed bytes)."""
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Imu
 
     from ..nodes.msgs import ImuWriter, imu_sample, imu_sample_from_cdr
 
-    data = serialize_message(ImuWriter("imu_link", 1e-6, 1e-6).message(123_456_789, 0.1, 0.05))
-    best = {}
+    w = ImuWriter("imu_link", 1e-6, 1e-6)
+    data = serialize_message(w.message(123_456_789, 0.1, 0.05))
+    cases = dict(read_rclpy_us=lambda: imu_sample(deserialize_message(data, Imu)),
+                 read_direct_us=lambda: imu_sample_from_cdr(data),
+                 write_rclpy_us=lambda: serialize_message(w.message(123_456_789, 0.1, 0.05)),
+                 write_direct_us=lambda: w.cdr(123_456_789, 0.1, 0.05))
+    best = dict.fromkeys(cases, math.inf)
     for _ in range(3):                                   # best of three: the machine is shared
-        t0 = time.perf_counter()
-        for _ in range(n):
-            imu_sample(deserialize_message(data, Imu))
-        t1 = time.perf_counter()
-        for _ in range(n):
-            imu_sample_from_cdr(data)
-        t2 = time.perf_counter()
-        for k, v in (("rclpy_us", (t1 - t0) / n * 1e6), ("direct_us", (t2 - t1) / n * 1e6)):
-            best[k] = min(best.get(k, math.inf), v)
-    best["ratio"] = best["rclpy_us"] / best["direct_us"]
+        for k, f in cases.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                f()
+            best[k] = min(best[k], (time.perf_counter() - t0) / n * 1e6)
     return best
 
 
 def print_decode(d: dict) -> None:
-    print(f"  one Imu read by the controller: rclpy deserialize + fields {d['rclpy_us']:.1f} us, direct CDR "
-          f"reading {d['direct_us']:.1f} us (x{d['ratio']:.1f} less); at 100 Hz "
-          f"{d['rclpy_us'] * 1e-2:.2f} % vs {d['direct_us'] * 1e-2:.2f} % of a core")
+    for what, who in (("read", "controller"), ("write", "sensor")):
+        a, b = d[f"{what}_rclpy_us"], d[f"{what}_direct_us"]
+        print(f"  one Imu, {what} by the {who}: rclpy {a:.1f} us, direct CDR {b:.1f} us (ratio {a / b:.1f}); "
+              f"at 100 Hz {a * 1e-2:.2f} % vs {b * 1e-2:.2f} % of a core")
 
 
 # --------------------------------------------------------------------------------------

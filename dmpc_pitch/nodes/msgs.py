@@ -48,6 +48,26 @@ class ImuWriter:
                                     0.0, 0.0, orientation_variance]
         m.linear_acceleration_covariance = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         self.msg = m
+        self._static: tuple | None = None           # the bytes that never change (cdr)
+
+    def cdr(self, t_ns: int, rate_rad_s: float, pitch_rad: float) -> bytes:
+        """The same message serialized (plain little-endian CDR, what rclpy publishes), packed
+        directly: the publisher sends these bytes without rclpy's serializer (a third of the
+        sensor's work per sample)."""
+        if self._static is None:
+            m = self.msg
+            frame = m.header.frame_id.encode() + b"\0"
+            head = struct.pack("<I", len(frame)) + frame
+            head += bytes(((12 + len(frame) + 7) & ~7) - 12 - len(frame))   # doubles are 8-aligned
+            self._static = (head, struct.pack("<9d", *m.orientation_covariance),
+                            struct.pack("<9d", *m.angular_velocity_covariance),
+                            struct.pack("<3d9d", 0.0, 0.0, 0.0, *m.linear_acceleration_covariance))
+        head, ocov, wcov, acc = self._static
+        half = -0.5 * pitch_rad
+        sec, nsec = divmod(int(t_ns), 1_000_000_000)
+        return b"".join((b"\x00\x01\x00\x00", struct.pack("<iI", sec, nsec), head,
+                         struct.pack("<4d", 0.0, math.sin(half), 0.0, math.cos(half)), ocov,
+                         struct.pack("<3d", 0.0, -rate_rad_s, 0.0), wcov, acc))
 
     def message(self, t_ns: int, rate_rad_s: float, pitch_rad: float) -> Imu:
         m = self.msg

@@ -52,7 +52,7 @@ class SensorNode(GraphNode):
             else:
                 rate_m, pitch_m = self.sensor.step(t, msg.data)
             if t % self.period_ns == 0:
-                self.pub.publish(self.writer.message(t, rate_m, pitch_m))
+                self.pub.publish(self.writer.cdr(t, rate_m, pitch_m))
             return
         t = self.grid_time(self.dt_ns)
         if self.last_t is None:
@@ -64,7 +64,7 @@ class SensorNode(GraphNode):
         tick = t // self.period_ns
         if self.last_tick is None or tick > self.last_tick:
             self.last_tick = tick
-            self.pub.publish(self.writer.message(t, rate_m, pitch_m))
+            self.pub.publish(self.writer.cdr(t, rate_m, pitch_m))
 
 
 def main(args: list[str] | None = None) -> int:
