@@ -11,7 +11,6 @@ reference step and the plant at rest before the loop acts.
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -64,7 +63,6 @@ def test_sim_time_graph_run_is_recorded_completely(tmp_path):
             mc, meta = by_topic_mcap(path)
             # the observer's executor takes one message per callback: let it catch up
             wait_for(lambda: all(obs.count(t) >= len(mc[t]) for t in OBSERVED), 60.0, "the observer")
-            time.sleep(0.5)
             seen = {t: [bytes(b) for b in obs.data[t]] for t in OBSERVED}
         finally:
             obs.close()
@@ -109,7 +107,10 @@ def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
     assert t.size > 50 and np.max(np.abs(u - off.command_rad[k])) < 1e-12
     assert intact["recording"]["recorder"]["clock"] == "sim"
     numbers, _ = rerun(fixed)
-    assert numbers["paired"] == numbers["samples"] and numbers["diff_max_abs_rad"] < 1e-12
+    # the cut may fall after the last samples and before their commands: in lockstep the
+    # physics runs up to Td (1.5 ticks) ahead, so at most the last two have none in the file
+    assert 0 <= numbers["samples"] - numbers["paired"] <= 2, numbers
+    assert numbers["paired"] > 50 and numbers["diff_max_abs_rad"] < 1e-12
 
 
 def test_real_time_graph_run_is_recorded_from_the_first_message(tmp_path):

@@ -58,12 +58,16 @@ def publish_main(argv):
     early = EARLY if len(argv) > 3 and argv[3] == "early" else 0
     rclpy.init()
     node = Node("fake_loop")
-    qos = QoSProfile(depth=ticks, durability=DurabilityPolicy.TRANSIENT_LOCAL) if early else 10
+    # a history of every tick: a reliable writer that has matched the recorder resends what the
+    # recorder's side missed while it was still matching (a busy machine), as the loop's
+    # publishers do with --record (queue_depth)
+    qos = QoSProfile(depth=ticks, durability=DurabilityPolicy.TRANSIENT_LOCAL if early
+                     else DurabilityPolicy.VOLATILE)
     topics = ["/pitch/true", "/pitch_rate/true", "/fin/deflection", "/pitch/reference", "/fin/command"]
     pubs = {t: node.create_publisher(Float64, t, qos) for t in topics}
     pubs["/imu"] = node.create_publisher(Imu, "/imu", qos)
     if sim:
-        pubs["/clock"] = node.create_publisher(Clock, "/clock", 10)
+        pubs["/clock"] = node.create_publisher(Clock, "/clock", qos)
     sent = {t: [] for t in pubs}
     t0 = time.perf_counter()
     for k in range(ticks):
@@ -72,7 +76,6 @@ def publish_main(argv):
                 Path(out + ".early").touch()
             while any(p.get_subscription_count() == 0 for p in pubs.values()):
                 rclpy.spin_once(node, timeout_sec=0.05)
-            time.sleep(0.5)                              # let every endpoint finish matching
             t0 = time.perf_counter() - k / rate if rate > 0 else 0.0
         t_ns = 5_000_000_000 + k * 10_000_000
         msgs = {}
@@ -95,7 +98,10 @@ def publish_main(argv):
             time.sleep(max(0.0, t0 + (k + 1) / rate - time.perf_counter()))
     with open(out, "wb") as f:
         pickle.dump(sent, f)
-    time.sleep(0.3)
+    from rclpy.duration import Duration
+
+    for p in pubs.values():                  # every message delivered before the process ends
+        p.wait_for_all_acked(Duration(seconds=60))
     node.destroy_node()
     rclpy.shutdown()
 
