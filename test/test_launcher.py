@@ -40,6 +40,17 @@ def _pids(text: str) -> dict[str, int]:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"started (\w+) \(pid (\d+)\)", text)}
 
 
+def _wait_log(path, text: str, proc, timeout: float = 120.0) -> None:
+    """Until a node's log (written by the launcher) has ``text``; the launcher must keep running."""
+    deadline = time.monotonic() + timeout          # a hang guard, not a deadline for the test
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return
+        assert proc.poll() is None, f"the launcher ended before {path.name} said {text!r}"
+        time.sleep(0.05)
+    raise AssertionError(f"{path.name} never said {text!r}")
+
+
 def _read_until(proc, pattern: str, timeout: float) -> str:
     """Read the launcher's output until a line matches (the process keeps running)."""
     out = []
@@ -79,7 +90,7 @@ def test_ctrl_c_stops_every_process(tmp_path):
         proc = _start(["--real-time", "--duration", "60"], tmp_path, d)
         try:
             out = _read_until(proc, r"started plant", 120.0)
-            time.sleep(3.0)
+            _wait_log(tmp_path / "logs" / "controller.log", "first valid sample", proc)   # the loop runs
             proc.send_signal(signal.SIGINT)
             rest, _ = proc.communicate(timeout=60)
         finally:
@@ -99,7 +110,7 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
         try:
             out = _read_until(proc, r"started plant", 120.0)
             pids = _pids(out)
-            time.sleep(1.0)
+            _wait_log(tmp_path / "logs" / "sensor.log", "sensor: Imu at", proc)           # it is up
             os.kill(pids["sensor"], signal.SIGKILL)
             rest, _ = proc.communicate(timeout=60)
         finally:
