@@ -1,7 +1,12 @@
-"""Fault tests on real node processes (issue 5): fuzzing a live controller, message loss
+"""Fault tests on real node processes: fuzzing a live controller, message loss
 and delay, a 0.5 s dropout, SIGKILL and restart, two hosts in network namespaces.
 
 Real-time mode (the sim-time lockstep pairs messages by count, so it cannot lose one).
+The loop's processes (and the observer that timestamps what they send) run with the
+SCHED_FIFO real-time policy where the OS allows it, as on a flight computer
+(``dmpc-pitch run --rt-priority``): the tests check the watchdog's timing and the loop's
+response to faults, which a busy machine's scheduling stalls would otherwise swamp
+(``make test-load``). Where the OS refuses, they run with the normal policy.
 DDS stays on loopback (conftest) except in the two-host test, whose namespaces reach only
 each other. Every process is ended by PID at the end of its test; figures are printed
 (``pytest -s``) for the report.
@@ -22,9 +27,24 @@ import pytest
 from ros_helpers import free_domain
 
 from dmpc_pitch.bench.fault_tools import ROOT, Processes, write_params
+from dmpc_pitch.timing.placement import Placement, PlacementError
 
 LIMIT = 0.05
 TS = 0.01
+
+
+def _rt_prefix(priority: int = 20) -> list[str]:
+    """The words that run a process at SCHED_FIFO ``priority``; none where the OS refuses."""
+    p = Placement(rt_priority=priority)
+    try:
+        p.check()
+    except PlacementError:
+        return []
+    return p.command_prefix()
+
+
+#: the loop's processes and the observer (module doc)
+RT = _rt_prefix()
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -229,8 +249,8 @@ class Loop:
         self.procs = Processes(folder)
         self.params = overlay(folder, "fast", {**FAST, **(params or {})})
         self.kind = controller
-        self.prefix_rest, self.env_rest = list(prefix_rest), env_rest
-        self.prefix_controller, self.env_controller = list(prefix_controller), env_controller
+        self.prefix_rest, self.env_rest = list(prefix_rest) + RT, env_rest
+        self.prefix_controller, self.env_controller = list(prefix_controller) + RT, env_controller
         rest = dict(prefix=self.prefix_rest, env=env_rest)
         self.npz = folder / "observed.npz"
         self.procs.start("observer", py("dmpc_pitch.bench.fault_tools", "observe", str(self.npz), *OBSERVED),
