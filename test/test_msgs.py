@@ -30,6 +30,8 @@ def _same(a, b) -> bool:
 
 
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+#: frame ids a publisher can send: UTF-8 text without NUL (a CDR string ends at its NUL)
+FRAMES = st.text(st.characters(exclude_categories=("Cs",), exclude_characters="\x00"), max_size=30)
 
 
 @settings(max_examples=300, deadline=None)
@@ -68,8 +70,8 @@ def test_other_encodings_go_through_rclpy_and_garbage_raises():
 
 
 @settings(max_examples=200, deadline=None)
-@given(t_ns=st.integers(0, 2**62), rate=floats, pitch=st.floats(-3.0, 3.0),
-       frame=st.text(max_size=30), var=st.floats(0.0, 1.0))
+@given(t_ns=st.integers(0, (2**31 - 1) * 10**9), rate=floats, pitch=st.floats(-3.0, 3.0),  # int32 sec
+       frame=FRAMES, var=st.floats(0.0, 1.0))
 def test_the_sensors_packed_bytes_are_the_message(t_ns, rate, pitch, frame, var):
     """What the sensor publishes (packed directly) decodes, with rclpy, to the message it means."""
     w = ImuWriter(frame, var, 2 * var)

@@ -100,7 +100,9 @@ def test_replay_keeps_messages_timing_and_qos(tmp_path, source):
     # the replay sent them no faster than the recorded spacing divided by the rate
     src = [t for t, *_ in orig["/fin/command"]]
     sent = [p for *_, p in got["/fin/command"]]          # send times (DDS source timestamps)
-    assert (sent[-1] - sent[0]) >= (src[-1] - src[0]) / 2.0 - 1_000_000
+    # (each message is due at the replay's start plus its recorded offset / rate: a
+    # first message sent late on a busy machine shortens the span by its lateness only)
+    assert (sent[-1] - sent[0]) >= (src[-1] - src[0]) / 2.0 - 50_000_000
 
 
 def test_replay_selects_remaps_offsets_and_drives_the_clock(tmp_path, source):

@@ -68,6 +68,7 @@ class ActuatorNode(GraphNode):
         if not self.started:
             self.started = True
             self.act.reset(t)
+            self.attribution.start(t)
         target = t + self.dt_ns
         if target <= self.act.t_ns:
             return

@@ -16,7 +16,7 @@ class CommandAttribution:
     """The actuator's rule: a command belongs to the controller tick it was published in.
 
     t_k = floor(t / Ts) Ts of its publish time t (or arrival, where that is not known),
-    never before the previous command's; it reaches Ga at
+    never before the previous command's nor before the actuator's start minus Td; it reaches Ga at
     t_k + Td, unless the deflection for that time has already been computed (the command
     came later than t_k + Td - dt): then at the next physics step, counted as late.
     """
@@ -24,6 +24,12 @@ class CommandAttribution:
     def __init__(self, Ts_ns: int, dt_ns: int, delay_ns: int):
         self.Ts_ns, self.dt_ns, self.delay_ns = int(Ts_ns), int(dt_ns), int(delay_ns)
         self.last_ns: int | None = None
+
+    def start(self, t_ns: int) -> None:
+        """The actuator starts at ``t_ns``: a command of an earlier tick (published before,
+        delivered after) counts from t_ns - Td, the earliest input that still acts at t_ns."""
+        floor = int(t_ns) - self.delay_ns
+        self.last_ns = floor if self.last_ns is None else max(self.last_ns, floor)
 
     def tick_of(self, t_ns: int) -> int:
         t_k = grid_time(t_ns, self.Ts_ns)
