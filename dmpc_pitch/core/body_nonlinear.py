@@ -96,14 +96,15 @@ def constants(p: RocketParams, bp: NonlinearBodyParams) -> _Constants:
                       thrust_N=drag_trim_N if bp.thrust == "trim" else 0.0)
 
 
-def state_derivative(x, delta, c: _Constants, lib=math):
+def state_derivative(x, delta, c: _Constants, lib=math, rho: float | None = None):
     """dx/dt of eq. (1)-(8) at state ``x`` = (u, w, Q, Theta) and fin deflection ``delta`` [rad].
 
     ``lib`` is ``math`` for the simulation and ``cmath`` for the complex-step Jacobian
-    (one implementation serves both).
+    (one implementation serves both). ``rho`` [kg/m^3] overrides the constants' density
+    (a body flown along a profile, ``core.trajectory``).
     """
     u, w, Q, Theta = x
-    q = 0.5 * c.rho * (u * u + w * w)                       # eq. (2)
+    q = 0.5 * (c.rho if rho is None else rho) * (u * u + w * w)   # eq. (2)
     alpha = lib.atan((w + Q * c.lcp_q) / u)                 # eq. (2), arctan form
     ca, sa = lib.cos(alpha), lib.sin(alpha)
     qS = q * c.S

@@ -1,0 +1,626 @@
+"""Control laws scheduled on the measured flight condition (airspeed V, air density rho).
+
+Every coefficient of eq. (10) moves with the dynamic pressure q = rho V^2 / 2 (and with
+V: a1 and b0 carry 1/u0), so a law designed at one point flies the others with a wrong
+model. Two scheduled laws, both ``core.laws.ControlLaw``:
+
+- ``ScheduledDMPC``: the DMPC of eq. (13)-(22) redesigned on the body model at the
+  measured (V, rho). The design is precomputed on a grid of ln V x ln rho
+  (``DMPCSchedule``: ``design_dmpc`` at every node, the exact design of ``core.dmpc``)
+  and its linear form (eq. (19)-(20), ``core.dmpc.linear_form``) is interpolated
+  bilinearly between the nodes at every law tick. Why a table: the exact redesign
+  (scipy's tf2ss, c2d, the split-delay matrices) costs milliseconds per tick, the
+  interpolation microseconds (``dmpc-pitch bench --only core`` prints both); the
+  interpolation error is below 1e-3 of each coefficient on the default grid
+  (``test_scheduling.py`` checks it against the exact design off the nodes).
+  ``ScheduleParams.method = 'exact'`` redesigns at every tick instead (for checks).
+  The internal model states carry across: the form's state layout (xm1, the delayed
+  model's state, the past inputs) is the same at every point, only L, d, M, N move, so a
+  redesign changes the command only as much as the coefficients move (no bump).
+- ``ScheduledCompensator``: eq. (23) with the classical airspeed scaling of flight
+  stacks: the command (the rate loop's output) is multiplied by q_ref / q, clamped to
+  [scale_min, scale_max]; the ratio Kp / Kr (the attitude loop) is unchanged. This is
+  PX4's fixed-wing rate-controller rule (FW_AIRSPD_TRIM / airspeed)^2 on the feedback
+  terms and ArduPilot Plane's speed scaler (SCALING_SPEED / airspeed, applied squared
+  to the rate-loop terms): both use an indicated (equivalent) airspeed, whose square is
+  proportional to q, so their rule is q_ref / q. The compensator has no feedforward term
+  (PX4 scales that with the first power). The rate filter's state does not depend on the
+  gains, so nothing else changes.
+
+Both take the condition from a ``FlightConditionMonitor`` (``law.flight``): samples of
+airspeed and density with their times; at each law tick ``point(t_ns)`` gives the
+schedule point. Rules (docs/envelope.md): a sample that is not finite or outside the
+envelope box is refused (counted by reason, the previous one kept); the pair is as old as
+its older member; up to ``stale_s`` old it is used (state 'scheduled'), older the last
+valid point is held ('holding'), after ``fallback_s`` without a valid pair the law goes
+back to its design point ('design'); before any valid pair it is at the design point
+('waiting'). The point moves towards its target by at most ``max_log_rate_per_s`` in
+ln V and in ln rho per second of tick time, so a return from the design point (or a
+hold) is gradual; the first tick starts at its target.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from math import exp
+
+import numpy as np
+
+from .atmosphere import dynamic_pressure_Pa
+from .body_linear import body_pitch_tf
+from .compensator import linear_form as compensator_form
+from .dmpc import DMPCDesign, design_dmpc, linear_form, with_reference_pole
+from .limits import check_limit
+from .linear_law import LawInputError, LinearForm
+from .params import CompensatorParams, DMPCParams, ParameterError, Params, RocketParams, spec
+
+SCHEDULED, HOLDING, DESIGN, WAITING = "scheduled", "holding", "design", "waiting"
+_TICKS = {SCHEDULED: "scheduled_ticks", HOLDING: "holding_ticks", DESIGN: "design_ticks",
+          WAITING: "design_ticks"}
+REASONS = ("nonfinite", "envelope", "stamp")
+
+
+@dataclass(frozen=True)
+class ScheduleParams(Params):
+    """Scheduling on the measured flight condition (docs/envelope.md)."""
+
+    enabled: bool = spec(False, "", "docs/envelope.md", "schedule the law on the measured airspeed and "
+                         "density (false: fixed gains at the design point, the paper's)")
+    method: str = spec("table", "", "docs/envelope.md", "DMPC: 'table' (designs precomputed on the grid, "
+                       "interpolated each tick) or 'exact' (redesigned each tick; milliseconds)",
+                       choices=("table", "exact"))
+    airspeed_min_m_s: float = spec(30.0, "m/s", "docs/envelope.md", "envelope: lowest airspeed accepted",
+                                   lo=1.0, hi=340.0)
+    airspeed_max_m_s: float = spec(250.0, "m/s", "docs/envelope.md", "envelope: highest airspeed accepted",
+                                   lo=1.0, hi=340.0)
+    density_min_kg_m3: float = spec(0.3, "kg/m^3", "docs/envelope.md, ISA", "envelope: lowest density "
+                                    "accepted (0.3: about 9.5 km ISA)", lo=0.01, hi=2.0)
+    density_max_kg_m3: float = spec(1.4, "kg/m^3", "docs/envelope.md, ISA", "envelope: highest density "
+                                    "accepted", lo=0.01, hi=2.0)
+    airspeed_points: int = spec(25, "", "docs/envelope.md", "DMPC table: nodes in ln(airspeed) over the "
+                                "envelope", lo=2, hi=1000)
+    density_points: int = spec(13, "", "docs/envelope.md", "DMPC table: nodes in ln(density) over the "
+                               "envelope", lo=2, hi=1000)
+    stale_s: float = spec(0.1, "s", "docs/envelope.md", "a condition older than this at a law tick is "
+                          "stale: the last valid point is held", lo=0.0, lo_open=True)
+    fallback_s: float = spec(1.0, "s", "docs/envelope.md", "without a valid condition for this long the "
+                             "law goes back to its design point", lo=0.0, lo_open=True)
+    max_log_rate_per_s: float = spec(2.0, "1/s", "docs/envelope.md", "fastest change of ln(airspeed) and "
+                                     "of ln(density) of the schedule point (a return from a hold or "
+                                     "the design point is gradual)", lo=0.0, lo_open=True)
+    reference_airspeed_m_s: float = spec(75.0, "m/s", "Sec. 2 trim; PX4 FW_AIRSPD_TRIM", "compensator: "
+                                         "airspeed its gains are for", lo=1.0, hi=340.0)
+    reference_density_kg_m3: float = spec(1.225, "kg/m^3", "docs/paper_gaps.md, gap 1", "compensator: "
+                                          "density its gains are for", lo=0.01, hi=2.0)
+    scale_min: float = spec(0.2, "1", "ArduPilot speed scaler limits", "compensator: lowest q_ref/q "
+                            "applied", lo=0.0, lo_open=True)
+    scale_max: float = spec(5.0, "1", "ArduPilot speed scaler limits", "compensator: highest q_ref/q "
+                            "applied", lo=0.0, lo_open=True)
+
+    def _check_relations(self) -> None:
+        for lo, hi in (("airspeed_min_m_s", "airspeed_max_m_s"), ("density_min_kg_m3", "density_max_kg_m3"),
+                       ("scale_min", "scale_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ParameterError(f"ScheduleParams.{lo} = {getattr(self, lo)!r}: expected a value below "
+                                     f"{hi} = {getattr(self, hi)!r}")
+        if self.fallback_s < self.stale_s:
+            raise ParameterError(f"ScheduleParams.fallback_s = {self.fallback_s!r}: expected at least "
+                                 f"stale_s = {self.stale_s!r}")
+
+    def inside(self, airspeed_m_s: float, density_kg_m3: float) -> bool:
+        return (self.airspeed_min_m_s <= airspeed_m_s <= self.airspeed_max_m_s
+                and self.density_min_kg_m3 <= density_kg_m3 <= self.density_max_kg_m3)
+
+
+# --------------------------------------------------------------------------------------
+# The measured flight condition: validation, hold, fallback, slew
+# --------------------------------------------------------------------------------------
+class FlightConditionMonitor:
+    """Airspeed and density samples in, the schedule point of each law tick out (module doc)."""
+
+    def __init__(self, p: ScheduleParams, design_point: tuple[float, float]):
+        self.p = p
+        self.design_point = (float(design_point[0]), float(design_point[1]))
+        self._design_log = (math.log(self.design_point[0]), math.log(self.design_point[1]))
+        self._stale_ns = int(round(p.stale_s * 1e9))
+        self._fallback_ns = int(round(p.fallback_s * 1e9))
+        self.counts = {f"rejected_{r}": 0 for r in REASONS}
+        self.counts.update(accepted=0, scheduled_ticks=0, holding_ticks=0, design_ticks=0, holds=0,
+                           fallbacks=0, resumes=0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample (the counters stay)."""
+        self._last = {"airspeed": None, "density": None}      # (t_ns, value) of the last valid
+        self._seen = {"airspeed": None, "density": None}      # t_ns of the last sample (valid or not)
+        self.state = WAITING
+        self._point_log: tuple[float, float] | None = None
+        self._tick_ns: int | None = None
+        self._valid_log: tuple[float, float] | None = None
+        self.age_ns: int | None = None
+
+    # -- samples -------------------------------------------------------------------------
+    def _sample(self, name: str, t_ns: int, value) -> str | None:
+        ok_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not ok_number or not math.isfinite(value) or not isinstance(t_ns, int):
+            reason = "nonfinite"
+        elif self._seen[name] is not None and t_ns < self._seen[name]:
+            reason = "stamp"
+        elif name == "airspeed" and not (self.p.airspeed_min_m_s <= value <= self.p.airspeed_max_m_s):
+            reason = "envelope"
+        elif name == "density" and not (self.p.density_min_kg_m3 <= value <= self.p.density_max_kg_m3):
+            reason = "envelope"
+        else:
+            reason = None
+        if reason is None:
+            self._seen[name] = t_ns
+            self._last[name] = (t_ns, float(value))
+            a, d = self._last["airspeed"], self._last["density"]
+            if a is not None and d is not None:
+                self._valid_log = (math.log(a[1]), math.log(d[1]))
+            self.counts["accepted"] += 1
+        else:
+            if reason != "stamp" and isinstance(t_ns, int):
+                self._seen[name] = t_ns if self._seen[name] is None else max(self._seen[name], t_ns)
+            self.counts[f"rejected_{reason}"] += 1
+        return reason
+
+    def airspeed(self, t_ns: int, value_m_s: float) -> str | None:
+        """A true-airspeed sample [m/s] of time ``t_ns``; None if taken, else the reason."""
+        return self._sample("airspeed", t_ns, value_m_s)
+
+    def density(self, t_ns: int, value_kg_m3: float) -> str | None:
+        """An air-density sample [kg/m^3] of time ``t_ns``; None if taken, else the reason."""
+        return self._sample("density", t_ns, value_kg_m3)
+
+    # -- the point of a tick ---------------------------------------------------------------
+    def point_log(self, t_ns: int) -> tuple[float, float]:
+        """The schedule point (ln V, ln rho) of the law tick at ``t_ns`` (module doc)."""
+        a, d = self._last["airspeed"], self._last["density"]
+        if a is None or d is None:
+            state, target, self.age_ns = WAITING if self.state == WAITING else DESIGN, self._design_log, None
+        else:
+            self.age_ns = age = t_ns - min(a[0], d[0])
+            if age <= self._stale_ns:
+                state = SCHEDULED
+            elif age <= self._fallback_ns:
+                state = HOLDING
+            else:
+                state = DESIGN
+            target = self._design_log if state == DESIGN else self._valid_log
+        if state != self.state:
+            self._transition(state)
+        self.counts[_TICKS[state]] += 1
+        last, pl = self._tick_ns, self._point_log
+        if pl is None or last is None or t_ns <= last:
+            pl = target if pl is None else pl
+        elif pl != target:
+            step = self.p.max_log_rate_per_s * (t_ns - last) * 1e-9
+            lv, lr = pl
+            gv, gr = target
+            pl = (lv + max(-step, min(step, gv - lv)), lr + max(-step, min(step, gr - lr)))
+        self._point_log, self._tick_ns = pl, t_ns
+        return pl
+
+    def _transition(self, state: str) -> None:
+        if state == HOLDING:
+            self.counts["holds"] += 1
+        elif state == DESIGN and self.state in (SCHEDULED, HOLDING):
+            self.counts["fallbacks"] += 1
+        elif state == SCHEDULED and self.state in (HOLDING, DESIGN):
+            self.counts["resumes"] += 1
+        self.state = state
+
+    def point(self, t_ns: int) -> tuple[float, float]:
+        """The schedule point (V [m/s], rho [kg/m^3]) of the law tick at ``t_ns``."""
+        lv, lr = self.point_log(t_ns)
+        return math.exp(lv), math.exp(lr)
+
+    @property
+    def current(self) -> tuple[float, float]:
+        """The last schedule point given out (the design point before any)."""
+        if self._point_log is None:
+            return self.design_point
+        return math.exp(self._point_log[0]), math.exp(self._point_log[1])
+
+    def values(self) -> dict:
+        """Counters and the current point for /diagnostics (nothing that does not exist yet)."""
+        V, rho = self.current
+        out = dict(state=self.state, airspeed_m_s=V, density_kg_m3=rho,
+                   dynamic_pressure_Pa=dynamic_pressure_Pa(rho, V),
+                   design_airspeed_m_s=self.design_point[0], design_density_kg_m3=self.design_point[1])
+        if self.age_ns is not None:
+            out["age_s"] = self.age_ns * 1e-9
+        out.update(self.counts)
+        return out
+
+
+# --------------------------------------------------------------------------------------
+# Linear-parameter-varying kernels: the shared form with coefficients that move
+# --------------------------------------------------------------------------------------
+def _flat(f: LinearForm) -> np.ndarray:
+    """The form's entries as one vector [L, d, M (row-major), N, E (row-major)]."""
+    return np.concatenate([f.L, f.d, f.M.ravel(), f.N, f.E.ravel()])
+
+
+def _unflat(v: np.ndarray, p: int, Ts_s: float) -> LinearForm:
+    i = 0
+    parts = []
+    for size in (p, 3, p * p, p, 3 * p):
+        parts.append(np.array(v[i:i + size]))
+        i += size
+    L, d, M, N, E = parts
+    return LinearForm(L=L, d=d, M=M.reshape(p, p), N=N, E=E.reshape(p, 3), Ts_s=Ts_s)
+
+
+def _compile(p: int, entry, limit_rad: float, args: str, prelude: list[str], extra: dict | None = None):
+    """Straight-line code of u = clamp(L z + d v), z+ = M z + N u + E v whose entries are
+    ``entry(k)``: a float (constant, zeros skipped) or an expression string of the prelude.
+    The same shape as ``core.linear_law``'s kernel (one linear form), with moving entries."""
+    limit = float(limit_rad)
+
+    def term(k, var):
+        e = entry(k)
+        if isinstance(e, str):
+            return f"{e} * {var}"
+        if e == 0.0:
+            return None
+        return var if (e == 1.0 and var == "u") else f"{e!r} * {var}"
+
+    offL, offd, offM, offN, offE = 0, p, p + 3, p + 3 + p * p, p + 3 + p * p + p
+    lines = [f"def kernel(z, w, yp, q, {args}):"]
+    if p:
+        lines.append(f"    {', '.join(f'z{i}' for i in range(p))}, = z")
+    lines += [f"    {ln}" for ln in prelude]
+    terms = [term(offd + j, v) for j, v in enumerate(("w", "yp", "q"))]
+    terms += [term(offL + i, f"z{i}") for i in range(p)]
+    terms = [t for t in terms if t]
+    lines += ["    u = " + (" + ".join(terms) if terms else "0.0"),
+              "    if u - u != 0.0:",
+              "        raise LawInputError('control law input is not finite (w, yp, q)')",
+              f"    if u > {limit!r}:", f"        u = {limit!r}",
+              f"    elif u < {-limit!r}:", f"        u = {-limit!r}"]
+    for i in range(p):
+        ts = [term(offM + i * p + j, f"z{j}") for j in range(p)]
+        ts.append(term(offN + i, "u"))
+        ts += [term(offE + 3 * i + j, v) for j, v in enumerate(("w", "yp", "q"))]
+        ts = [t for t in ts if t]
+        lines.append(f"    z[{i}] = " + (" + ".join(ts) if ts else "0.0"))
+    lines.append("    return u")
+    scope: dict = {"LawInputError": LawInputError, **(extra or {})}
+    exec(compile("\n".join(lines), "<scheduled-law-kernel>", "exec"), scope)  # noqa: S102
+    return scope["kernel"]
+
+
+class _ScheduledLaw:
+    """What both scheduled laws share: the ControlLaw interface around a moving form."""
+
+    flight: FlightConditionMonitor
+
+    def __init__(self, limit_rad: float, Ts_s: float):
+        self.limit_rad = check_limit(limit_rad)
+        self._Ts_s = float(Ts_s)
+        self.u_rad = 0.0
+        self._z: list[float] = []
+
+    @property
+    def Ts_s(self) -> float:
+        return self._Ts_s
+
+    def form_at(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
+        raise NotImplementedError
+
+    @property
+    def form(self) -> LinearForm:
+        """The linear form at the current schedule point."""
+        return self.form_at(*self.flight.current)
+
+    def _N_now(self) -> np.ndarray:
+        return self.form.N
+
+    def applied(self, u_rad: float) -> None:
+        """As ``LinearLaw.applied``: the state is made to have seen the applied input."""
+        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad)
+        du = u - self.u_rad
+        if du != 0.0 and math.isfinite(du):
+            N = self._N_now()
+            if np.any(N):
+                self._z = [z + n * du for z, n in zip(self._z, N.tolist(), strict=True)]
+            self.u_rad = u
+
+    def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
+        """Bumpless re-initialisation at the current schedule point (``LinearLaw.restart``)."""
+        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad) if math.isfinite(u_rad) else 0.0
+        v = (0.0, pitch_rad if math.isfinite(pitch_rad) else 0.0,
+             rate_rad_s if math.isfinite(rate_rad_s) else 0.0)
+        self._z = [float(x) for x in self.form.rest_state(u, v)]
+        self.u_rad = u
+
+    def state(self) -> list[float]:
+        return list(self._z)
+
+
+# --------------------------------------------------------------------------------------
+# The DMPC on a grid of designs
+# --------------------------------------------------------------------------------------
+def rocket_at(rocket: RocketParams, airspeed_m_s: float, density_kg_m3: float) -> RocketParams:
+    """The body's parameters at another flight condition (eq. (10) moves with q and u0)."""
+    return rocket.replace(u_m_s=float(airspeed_m_s), rho_kg_m3=float(density_kg_m3))
+
+
+def design_at(rocket: RocketParams, p: DMPCParams, Ts_s: float, airspeed_m_s: float,
+              density_kg_m3: float) -> DMPCDesign:
+    """The exact DMPC design (eq. (13)-(22)) on the body model at (V, rho), Sec. 3.1."""
+    return design_dmpc(*body_pitch_tf(rocket_at(rocket, airspeed_m_s, density_kg_m3)), p, Ts_s)
+
+
+def _axis(design: float, lo: float, hi: float, points: int) -> np.ndarray:
+    """Nodes of ln(x), uniform, covering [lo, hi], one of them at the design value."""
+    h = math.log(hi / lo) / (points - 1)
+    c = math.log(design)
+    k0, k1 = math.floor((math.log(lo) - c) / h + 1e-9), math.ceil((math.log(hi) - c) / h - 1e-9)
+    return c + h * np.arange(k0, k1 + 1)
+
+
+class DMPCSchedule:
+    """The DMPC's linear form designed at every node of a ln V x ln rho grid (module doc).
+
+    Interpolation: each moving entry F of the form is written F = G rho^a V^b with the
+    integer exponents (a, b) that fit its dependence best (Kd ~ 1/q: (-1, -2); the
+    delayed model's Ad[0, 1] ~ q: (1, 2); the integrating part's terms ~ 1/V: (0, -1);
+    the rest (0, 0)), and G, which varies slowly, is interpolated linearly on the two
+    triangles of each grid cell (continuous across cells, exact at the nodes).
+    """
+
+    def __init__(self, rocket: RocketParams, p: DMPCParams, Ts_s: float, sp: ScheduleParams,
+                 designs: list | None = None):
+        self.rocket, self.p, self.Ts_s, self.sp = rocket, p, float(Ts_s), sp
+        self.lv = _axis(rocket.u_m_s, sp.airspeed_min_m_s, sp.airspeed_max_m_s, sp.airspeed_points)
+        self.lr = _axis(rocket.rho_kg_m3, sp.density_min_kg_m3, sp.density_max_kg_m3, sp.density_points)
+        self.designs = designs or [[design_at(rocket, p, Ts_s, math.exp(a), math.exp(b)) for b in self.lr]
+                                   for a in self.lv]
+        self._tabulate()
+
+    def retuned(self, p: DMPCParams) -> DMPCSchedule:
+        """The same grid with another Tr (only Kd changes, eq. (20)): no redesign."""
+        designs = [[with_reference_pole(d, p.ar(self.Ts_s)) for d in row] for row in self.designs]
+        return DMPCSchedule(self.rocket, p, self.Ts_s, self.sp, designs)
+
+    def _tabulate(self) -> None:
+        forms = [[linear_form(d) for d in row] for row in self.designs]
+        p = forms[0][0].p
+        if any(f.p != p for row in forms for f in row):
+            raise ParameterError("schedule: the DMPC's state layout differs across the envelope "
+                                 "(model order or delay); narrow the envelope")
+        F = np.array([[_flat(f) for f in row] for row in forms])        # (nv, nr, K)
+        self.p_states = p
+        self.F = F
+        span = F.max(axis=(0, 1)) - F.min(axis=(0, 1))
+        scale = np.maximum(np.abs(F).max(axis=(0, 1)), 1e-300)
+        self.varying = np.flatnonzero(span > 1e-15 * scale)
+        self.constant = F[0, 0].copy()
+        LV, LR = np.meshgrid(self.lv, self.lr, indexing="ij")
+        self.exponents = [self._exponents(F[:, :, k], LV, LR) for k in self.varying]
+        G = np.stack([F[:, :, k] * np.exp(-a * LR - b * LV) for k, (a, b) in
+                      zip(self.varying, self.exponents, strict=True)], axis=-1)
+        # per cell, lower triangle (f00, f10 - f00, f01 - f00) in (fx, fy) and upper
+        # (f11, f01 - f11, f10 - f11) in (1 - fx, 1 - fy); interleaved per entry
+        f00, f10, f01, f11 = G[:-1, :-1], G[1:, :-1], G[:-1, 1:], G[1:, 1:]
+        low = np.stack([f00, f10 - f00, f01 - f00], axis=-1).reshape(*f00.shape[:2], -1)
+        up = np.stack([f11, f01 - f11, f10 - f11], axis=-1).reshape(*f00.shape[:2], -1)
+        self.cells = [[(tuple(low[i, j].tolist()), tuple(up[i, j].tolist())) for j in range(low.shape[1])]
+                      for i in range(low.shape[0])]
+        self.hv, self.hr = float(self.lv[1] - self.lv[0]), float(self.lr[1] - self.lr[0])
+        self.lv0, self.lr0 = float(self.lv[0]), float(self.lr[0])
+        self.nv, self.nr = len(self.lv), len(self.lr)
+
+    @staticmethod
+    def _exponents(Fk, LV, LR) -> tuple[int, int]:
+        """Integer (a, b) with F ~ rho^a V^b (least squares on ln|F|); (0, 0) if F changes sign."""
+        if not (np.all(Fk > 0) or np.all(Fk < 0)):
+            return 0, 0
+        A = np.column_stack([LR.ravel(), LV.ravel(), np.ones(LR.size)])
+        coef = np.linalg.lstsq(A, np.log(np.abs(Fk)).ravel(), rcond=None)[0]
+        return int(np.clip(np.round(coef[0]), -3, 3)), int(np.clip(np.round(coef[1]), -3, 3))
+
+    def locate(self, lv: float, lr: float):
+        """(triangle coefficients, gx, gy) of the point (ln V, ln rho), clamped to the grid."""
+        x = (lv - self.lv0) / self.hv
+        y = (lr - self.lr0) / self.hr
+        i = int(x) if x > 0.0 else 0
+        j = int(y) if y > 0.0 else 0
+        i = min(i, self.nv - 2)
+        j = min(j, self.nr - 2)
+        fx, fy = x - i, y - j
+        fx = 0.0 if fx < 0.0 else (1.0 if fx > 1.0 else fx)
+        fy = 0.0 if fy < 0.0 else (1.0 if fy > 1.0 else fy)
+        low, up = self.cells[i][j]
+        if fx + fy <= 1.0:
+            return low, fx, fy
+        return up, 1.0 - fx, 1.0 - fy
+
+    def interpolated(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
+        """The interpolated form at (V, rho) (numpy; the kernel computes the same inline)."""
+        lv, lr = math.log(airspeed_m_s), math.log(density_kg_m3)
+        a, gx, gy = self.locate(lv, lr)
+        c = np.asarray(a).reshape(-1, 3)
+        g = c[:, 0] + gx * c[:, 1] + gy * c[:, 2]
+        factors = np.array([math.exp(ea * lr + eb * lv) for ea, eb in self.exponents])
+        v = self.constant.copy()
+        v[self.varying] = g * factors
+        return _unflat(v, self.p_states, self.Ts_s)
+
+    def exact(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
+        return linear_form(design_at(self.rocket, self.p, self.Ts_s, airspeed_m_s, density_kg_m3))
+
+
+class ScheduledDMPC(_ScheduledLaw):
+    """The DMPC redesigned from the measured flight condition at every law tick (module doc).
+
+    ``design`` is the design at the design point (the fixed law's; logs, margins).
+    """
+
+    def __init__(self, rocket: RocketParams, p: DMPCParams, Ts_s: float, limit_rad: float,
+                 sp: ScheduleParams, schedule: DMPCSchedule | None = None):
+        super().__init__(limit_rad, Ts_s)
+        self.params, self.sp, self.rocket = p, sp, rocket
+        self.flight = FlightConditionMonitor(sp, (rocket.u_m_s, rocket.rho_kg_m3))
+        self.design = design_at(rocket, p, Ts_s, rocket.u_m_s, rocket.rho_kg_m3)
+        self._set_schedule(schedule or DMPCSchedule(rocket, p, Ts_s, sp))
+        self.restart(0.0)
+
+    def _set_schedule(self, s: DMPCSchedule) -> None:
+        self.schedule = s
+        nv = len(s.varying)
+        where = {int(k): j for j, k in enumerate(s.varying)}
+        const = s.constant.tolist()
+
+        def entry(k):
+            return f"c{where[k]}" if k in where else const[k]
+
+        pairs = sorted({e for e in s.exponents if e != (0, 0)})
+        factor = {e: f"g{n}" for n, e in enumerate(pairs)}
+        prelude = [f"{', '.join(f'a{i}' for i in range(3 * nv))}, = a"] if nv else []
+        prelude += [f"g{n} = exp({ea!r} * lr + {eb!r} * lv)" for n, (ea, eb) in enumerate(pairs)]
+        for j, e in enumerate(s.exponents):
+            g = f"a{3 * j} + gx * a{3 * j + 1} + gy * a{3 * j + 2}"
+            prelude.append(f"c{j} = ({g}) * {factor[e]}" if e in factor else f"c{j} = {g}")
+        self._kernel = _compile(s.p_states, entry, self.limit_rad, "a, gx, gy, lv, lr", prelude,
+                                extra={"exp": math.exp})
+        offN = s.p_states + 3 + s.p_states ** 2
+        self._N_const = not np.any((s.varying >= offN) & (s.varying < offN + s.p_states))
+        self._N = s.constant[offN:offN + s.p_states].copy()
+
+    def form_at(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
+        if self.sp.method == "exact":
+            return self.schedule.exact(airspeed_m_s, density_kg_m3)
+        return self.schedule.interpolated(airspeed_m_s, density_kg_m3)
+
+    def _N_now(self) -> np.ndarray:
+        return self._N if self._N_const else self.form.N
+
+    def step(self, t_ns: int, ref_rad: float, pitch_rad: float, rate_rad_s: float) -> float:
+        """One law tick at the schedule point of ``t_ns`` -> the limited command [rad]."""
+        lv, lr = self.flight.point_log(t_ns)
+        if self.sp.method == "exact":
+            return self._step_exact(math.exp(lv), math.exp(lr), ref_rad, pitch_rad, rate_rad_s)
+        a, gx, gy = self.schedule.locate(lv, lr)
+        u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s, a, gx, gy, lv, lr)
+        self.u_rad = u
+        return u
+
+    def _step_exact(self, V, rho, w, yp, q) -> float:
+        f = self.schedule.exact(V, rho)
+        v = np.array([w, yp, q], float)
+        if not np.all(np.isfinite(v)):
+            raise LawInputError("control law input is not finite (w, yp, q)")
+        z = np.asarray(self._z)
+        u = float(np.clip(f.L @ z + f.d @ v, -self.limit_rad, self.limit_rad))
+        self._z = (f.M @ z + f.N * u + f.E @ v).tolist()
+        self.u_rad = u
+        return u
+
+    def set_reference_time(self, Tr_s: float) -> None:
+        """Run-time change of Tr: Kd of every node recomputed (eq. (20)), the state kept."""
+        p = self.params.replace(Tr_s=Tr_s)
+        self._set_schedule(self.schedule.retuned(p))
+        self.design = with_reference_pole(self.design, p.ar(self.Ts_s))
+        self.params = p
+
+    def retune(self, p: DMPCParams) -> None:
+        """Take the run-time fields of ``p`` (Tr_s); any other change is refused."""
+        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
+                 and getattr(p, f.name) != getattr(self.params, f.name)]
+        if fixed:
+            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        if p.Tr_s != self.params.Tr_s:
+            self.set_reference_time(p.Tr_s)
+
+    def internals(self) -> dict:
+        n = self.design.n
+        V, rho = self.flight.current
+        return dict(xm1=self._z[:n], xd=self._z[n:2 * n], u_hist=self._z[2 * n:], airspeed_m_s=V,
+                    density_kg_m3=rho, schedule_state=self.flight.state)
+
+
+# --------------------------------------------------------------------------------------
+# The compensator with the airspeed scaling
+# --------------------------------------------------------------------------------------
+class ScheduledCompensator(_ScheduledLaw):
+    """Eq. (23)-(24) with the command scaled by q_ref / q, clamped (module doc)."""
+
+    def __init__(self, p: CompensatorParams, Ts_s: float, limit_rad: float, sp: ScheduleParams):
+        super().__init__(limit_rad, Ts_s)
+        self.p, self.sp = p, sp
+        self.flight = FlightConditionMonitor(sp, (sp.reference_airspeed_m_s, sp.reference_density_kg_m3))
+        self.q_ref_Pa = dynamic_pressure_Pa(sp.reference_density_kg_m3, sp.reference_airspeed_m_s)
+        self._lq_ref = math.log(sp.reference_density_kg_m3) + 2.0 * math.log(sp.reference_airspeed_m_s)
+        self._smin, self._smax = sp.scale_min, sp.scale_max
+        self._build()
+        self.restart(0.0)
+
+    def _build(self) -> None:
+        f = compensator_form(self.p, self.Ts_s)
+        self._base = f
+        v = _flat(f).tolist()
+        p = f.p
+        gains = set(range(p)) | {p, p + 1, p + 2}            # L and d: the gains (scaled)
+
+        def entry(k):
+            if k in gains and v[k] != 0.0:
+                return f"({v[k]!r} * s)"
+            return v[k]
+
+        self._kernel = _compile(p, entry, self.limit_rad, "s", [])
+
+    def scale(self, airspeed_m_s: float, density_kg_m3: float) -> float:
+        """q_ref / q at (V, rho), clamped to [scale_min, scale_max]."""
+        s = self.q_ref_Pa / dynamic_pressure_Pa(density_kg_m3, airspeed_m_s)
+        return min(max(s, self.sp.scale_min), self.sp.scale_max)
+
+    def form_at(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
+        s = self.scale(airspeed_m_s, density_kg_m3)
+        f = self._base
+        return dataclasses.replace(f, L=f.L * s, d=f.d * s)
+
+    def _N_now(self) -> np.ndarray:
+        return self._base.N
+
+    def step(self, t_ns: int, ref_rad: float, pitch_rad: float, rate_rad_s: float) -> float:
+        lv, lr = self.flight.point_log(t_ns)
+        s = exp(self._lq_ref - lr - 2.0 * lv)                 # q_ref / q
+        s = self._smin if s < self._smin else (self._smax if s > self._smax else s)
+        u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s, s)
+        self.u_rad = u
+        return u
+
+    def set_gains(self, Kp: float, Kr: float) -> None:
+        self.p = self.p.replace(Kp=Kp, Kr=Kr)
+        self._build()
+
+    def retune(self, p: CompensatorParams) -> None:
+        """Take the run-time fields of ``p`` (Kp, Kr); any other change is refused."""
+        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
+                 and getattr(p, f.name) != getattr(self.p, f.name)]
+        if fixed:
+            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        self.set_gains(p.Kp, p.Kr)
+
+    def internals(self) -> dict:
+        V, rho = self.flight.current
+        return dict(filter_state=list(self._z), airspeed_m_s=V, density_kg_m3=rho,
+                    scale=self.scale(V, rho), schedule_state=self.flight.state)
+
+
+def build_scheduled_law(kind: str, Ts_s: float, limit_rad: float, sp: ScheduleParams, *,
+                        design_rocket: RocketParams | None = None, dmpc: DMPCParams | None = None,
+                        compensator: CompensatorParams | None = None):
+    """The scheduled law of ``kind`` ('dmpc' designed on ``design_rocket`` at its flight
+    condition and scheduled over the envelope of ``sp``; 'compensator' scaled)."""
+    if kind == "dmpc":
+        return ScheduledDMPC(design_rocket or RocketParams(), dmpc or DMPCParams(), Ts_s, limit_rad, sp)
+    if kind == "compensator":
+        return ScheduledCompensator(compensator or CompensatorParams(), Ts_s, limit_rad, sp)
+    raise ValueError(f"controller = {kind!r}: expected 'dmpc' or 'compensator'")
