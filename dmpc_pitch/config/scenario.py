@@ -20,6 +20,8 @@ from ..core.params import (
     spec,
 )
 from ..core.reference import ReferenceParams
+from ..core.scheduling import ScheduleParams
+from ..core.trajectory import FlightProfileParams
 
 #: the offline reference runs the physics at 1 kHz (the graph's default is 400 Hz)
 OFFLINE_TIMING = TimingParams(physics_rate_hz=1000.0)
@@ -52,6 +54,10 @@ class Scenario:
     nonlinear_body: object | None = None
     #: explicit DMPC design (gains given instead of computed; None: designed)
     dmpc_design: object | None = None
+    #: the flight profile the body flies (off: the fixed flight condition of ``rocket``)
+    profile: FlightProfileParams = FlightProfileParams()
+    #: scheduling of the law on the measured flight condition (off: fixed gains, the paper's)
+    schedule: ScheduleParams = ScheduleParams()
 
     def with_(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
@@ -69,9 +75,16 @@ class Scenario:
         return self.design_rocket or self.rocket.varied(1.0, 1.0)
 
     def law(self):
-        """The scenario's control law (``core.laws.build_law``)."""
+        """The scenario's control law (``core.laws.build_law``; scheduled on the flight
+        condition when ``schedule.enabled``, ``core.scheduling.build_scheduled_law``)."""
         from ..core.laws import build_law
 
+        if self.schedule.enabled:
+            from ..core.scheduling import build_scheduled_law
+
+            return build_scheduled_law(self.loop.controller, self.Ts_s, self.limit_rad, self.schedule,
+                                       design_rocket=self.nominal_design_rocket(), dmpc=self.dmpc,
+                                       compensator=self.compensator)
         return build_law(self.loop.controller, self.Ts_s, self.limit_rad,
                          design_rocket=self.nominal_design_rocket(), dmpc=self.dmpc,
                          compensator=self.compensator, design=self.dmpc_design)

@@ -128,7 +128,7 @@ class FlightConditionMonitor:
         self._fallback_ns = int(round(p.fallback_s * 1e9))
         self.counts = {f"rejected_{r}": 0 for r in REASONS}
         self.counts.update(accepted=0, scheduled_ticks=0, holding_ticks=0, design_ticks=0, holds=0,
-                           fallbacks=0, resumes=0)
+                           fallbacks=0, resumes=0, discarded_future=0)
         self.reset()
 
     def reset(self) -> None:
@@ -139,57 +139,65 @@ class FlightConditionMonitor:
         self._point_log: tuple[float, float] | None = None
         self._tick_ns: int | None = None
         self._valid_log: tuple[float, float] | None = None
+        self._hold: tuple[int, tuple[float, float]] | None = None   # (stamp, point) last scheduled
         self.age_ns: int | None = None
 
     # -- samples -------------------------------------------------------------------------
-    def _sample(self, name: str, t_ns: int, value) -> str | None:
-        ok_number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if not ok_number or not math.isfinite(value) or not isinstance(t_ns, int):
+    def _sample(self, name: str, t_ns: int, value, lo: float, hi: float) -> str | None:
+        if type(value) is not float:                                  # fast path: a float
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                value = math.nan
+            value = float(value)
+        if type(t_ns) is not int:
+            t_ns = int(t_ns) if isinstance(t_ns, np.integer) else None
+        seen = self._seen[name]
+        if t_ns is None or value - value != 0.0:                      # NaN or inf (or no stamp)
             reason = "nonfinite"
-        elif self._seen[name] is not None and t_ns < self._seen[name]:
+        elif seen is not None and t_ns < seen:
             reason = "stamp"
-        elif name == "airspeed" and not (self.p.airspeed_min_m_s <= value <= self.p.airspeed_max_m_s):
-            reason = "envelope"
-        elif name == "density" and not (self.p.density_min_kg_m3 <= value <= self.p.density_max_kg_m3):
+        elif not lo <= value <= hi:
             reason = "envelope"
         else:
-            reason = None
-        if reason is None:
             self._seen[name] = t_ns
-            self._last[name] = (t_ns, float(value))
+            self._last[name] = (t_ns, value)
             a, d = self._last["airspeed"], self._last["density"]
             if a is not None and d is not None:
                 self._valid_log = (math.log(a[1]), math.log(d[1]))
             self.counts["accepted"] += 1
-        else:
-            if reason != "stamp" and isinstance(t_ns, int):
-                self._seen[name] = t_ns if self._seen[name] is None else max(self._seen[name], t_ns)
-            self.counts[f"rejected_{reason}"] += 1
+            return None
+        if reason != "stamp" and t_ns is not None:
+            self._seen[name] = t_ns if seen is None else max(seen, t_ns)
+        self.counts[f"rejected_{reason}"] += 1
         return reason
 
     def airspeed(self, t_ns: int, value_m_s: float) -> str | None:
         """A true-airspeed sample [m/s] of time ``t_ns``; None if taken, else the reason."""
-        return self._sample("airspeed", t_ns, value_m_s)
+        return self._sample("airspeed", t_ns, value_m_s, self.p.airspeed_min_m_s, self.p.airspeed_max_m_s)
 
     def density(self, t_ns: int, value_kg_m3: float) -> str | None:
         """An air-density sample [kg/m^3] of time ``t_ns``; None if taken, else the reason."""
-        return self._sample("density", t_ns, value_kg_m3)
+        return self._sample("density", t_ns, value_kg_m3, self.p.density_min_kg_m3, self.p.density_max_kg_m3)
 
     # -- the point of a tick ---------------------------------------------------------------
     def point_log(self, t_ns: int) -> tuple[float, float]:
         """The schedule point (ln V, ln rho) of the law tick at ``t_ns`` (module doc)."""
         a, d = self._last["airspeed"], self._last["density"]
-        if a is None or d is None:
-            state, target, self.age_ns = WAITING if self.state == WAITING else DESIGN, self._design_log, None
+        if a is not None and d is not None and max(a[0], d[0]) > t_ns + self._stale_ns:
+            # stamped ahead of the law's clock by more than stale_s: a wrong time base;
+            # the samples are dropped (so that later, correct ones are taken again)
+            self.counts["discarded_future"] += 1
+            self._last = {"airspeed": None, "density": None}
+            self._seen = {"airspeed": None, "density": None}
+            a = d = None
+        if a is not None and d is not None and t_ns - min(a[0], d[0]) <= self._stale_ns:
+            state, target = SCHEDULED, self._valid_log
+            self._hold = (min(a[0], d[0]), target)
+        elif self._hold is not None and t_ns - self._hold[0] <= self._fallback_ns:
+            state, target = HOLDING, self._hold[1]
         else:
-            self.age_ns = age = t_ns - min(a[0], d[0])
-            if age <= self._stale_ns:
-                state = SCHEDULED
-            elif age <= self._fallback_ns:
-                state = HOLDING
-            else:
-                state = DESIGN
-            target = self._design_log if state == DESIGN else self._valid_log
+            state = DESIGN if self._hold is not None or self.state != WAITING else WAITING
+            target = self._design_log
+        self.age_ns = None if self._hold is None else t_ns - self._hold[0]
         if state != self.state:
             self._transition(state)
         self.counts[_TICKS[state]] += 1
