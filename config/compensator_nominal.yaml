@@ -35,6 +35,29 @@ plant:
     nonlinear.thrust: trim
     nonlinear.alpha_q_sign: '+'
     nonlinear.max_substep_s: 0.001
+    profile.enabled: false
+    profile.time_s:
+    - 0.0
+    - 6.0
+    - 30.0
+    - 50.0
+    - 70.0
+    - 100.0
+    profile.airspeed_m_s:
+    - 45.0
+    - 150.0
+    - 105.0
+    - 70.0
+    - 62.0
+    - 68.0
+    profile.altitude_m:
+    - 50.0
+    - 600.0
+    - 2500.0
+    - 3400.0
+    - 3000.0
+    - 1000.0
+    profile.air_data_rate_hz: 100.0
 actuator:
   ros__parameters:
     omega_rad_s: 87.96459430051421
@@ -82,6 +105,21 @@ compensator:
     safety.recovery_slew_rad_s: 0.5
     safety.saturation_warn_s: 5.0
     safety.diagnostics_period_s: 1.0
+    schedule.enabled: false
+    schedule.method: table
+    schedule.airspeed_min_m_s: 30.0
+    schedule.airspeed_max_m_s: 250.0
+    schedule.density_min_kg_m3: 0.3
+    schedule.density_max_kg_m3: 1.4
+    schedule.airspeed_points: 25
+    schedule.density_points: 13
+    schedule.stale_s: 0.1
+    schedule.fallback_s: 1.0
+    schedule.max_log_rate_per_s: 2.0
+    schedule.reference_airspeed_m_s: 75.0
+    schedule.reference_density_kg_m3: 1.225
+    schedule.scale_min: 0.2
+    schedule.scale_max: 5.0
 reference:
   ros__parameters:
     kind: step

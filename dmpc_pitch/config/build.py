@@ -17,7 +17,7 @@ from ..core.reference import ReferenceParams
 from ..core.sensor import SensorParams
 from .kinds import NODE_KINDS
 from .scenario import LoopParams, Scenario
-from .schema import DESIGN_MODEL, NONLINEAR, ExplicitGainsParams, NodeConfig
+from .schema import DESIGN_MODEL, NONLINEAR, PROFILE, SCHEDULE, ExplicitGainsParams, NodeConfig
 
 
 def _explicit_design(cfg: NodeConfig):
@@ -33,8 +33,20 @@ def _explicit_design(cfg: NodeConfig):
 
 
 def law_from_config(cfg: NodeConfig) -> ControlLaw:
-    """The control law of a controller node's configuration (explicit gains applied)."""
+    """The control law of a controller node's configuration (explicit gains applied;
+    scheduled on the flight condition when ``schedule.enabled``, docs/envelope.md)."""
     law = NODE_KINDS[cfg.node].law
+    sp = cfg[SCHEDULE]
+    if sp.enabled and law in ("dmpc", "compensator"):
+        if law == "dmpc" and cfg[ExplicitGainsParams].explicit_gains:
+            raise ParameterError("schedule.enabled: a DMPC with explicit gains cannot be scheduled "
+                                 "(its gains are designed at every flight condition)")
+        from ..core.scheduling import build_scheduled_law
+
+        return build_scheduled_law(law, cfg.timing.Ts_s, cfg[ActuatorParams].limit_rad, sp,
+                                   design_rocket=cfg[DESIGN_MODEL] if law == "dmpc" else None,
+                                   dmpc=cfg[DMPCParams] if law == "dmpc" else None,
+                                   compensator=cfg[CompensatorParams] if law == "compensator" else None)
     if law == "dmpc":
         return build_law("dmpc", cfg.timing.Ts_s, cfg[ActuatorParams].limit_rad,
                          design_rocket=cfg[DESIGN_MODEL], dmpc=cfg[DMPCParams],
@@ -43,6 +55,23 @@ def law_from_config(cfg: NodeConfig) -> ControlLaw:
         return build_law("compensator", cfg.timing.Ts_s, cfg[ActuatorParams].limit_rad,
                          compensator=cfg[CompensatorParams])
     raise ValueError(f"node {cfg.node!r} runs no control law")
+
+
+def body_from_config(cfg: NodeConfig):
+    """The plant's body block: eq. (1)-(8) along the flight profile when ``profile.enabled``,
+    else the linear (eq. (9)-(10)) or nonlinear (eq. (1)-(8)) body at the fixed condition."""
+    rocket = cfg[RocketParams]
+    if cfg[PROFILE].enabled:
+        from ..core.trajectory import TrajectoryBody
+
+        return TrajectoryBody(rocket, cfg[PROFILE], cfg[NONLINEAR])
+    if cfg[LoopParams].body == "linear":
+        from ..core.body_linear import LinearBody
+
+        return LinearBody(rocket)
+    from ..core.body_nonlinear import NonlinearBody
+
+    return NonlinearBody(rocket, cfg[NONLINEAR])
 
 
 def law_params(cfg: NodeConfig):
@@ -63,7 +92,7 @@ def scenario_from_configs(configs: dict[str, NodeConfig], controller: str) -> Sc
     common = dict(rocket=plant[RocketParams], actuator=configs["actuator"][ActuatorParams],
                   sensor=configs["sensor"][SensorParams], reference=configs["reference"][ReferenceParams],
                   loop=LoopParams(controller=law, body=plant[LoopParams].body), timing=t,
-                  nonlinear_body=plant[NONLINEAR])
+                  nonlinear_body=plant[NONLINEAR], profile=plant[PROFILE], schedule=ctl[SCHEDULE])
     if law == "dmpc":
         return Scenario(dmpc=ctl[DMPCParams], design_rocket=ctl[DESIGN_MODEL],
                         dmpc_design=_explicit_design(ctl), **common)

@@ -40,11 +40,27 @@ def config_document(law: str, plant_overrides: dict | None = None) -> dict:
 CORNERS = {f"corner_a{a}_d{d}": (a, d) for a in (0.6, 1.4) for d in (0.6, 1.4)}
 
 
+#: the envelope overlay (docs/envelope.md): the profile flown, both laws scheduled, a
+#: reference step in each phase (boost, coast, descent), 25 s apart
+ENVELOPE_STEPS = ((2.0, 27.0, 52.0, 77.0), (0.05, 0.0, 0.05, 0.0))
+ENVELOPE_DURATION_S = 100.0
+
+
+def envelope_document() -> dict:
+    times, values = ENVELOPE_STEPS
+    return {"plant": {"ros__parameters": {"profile.enabled": True}},
+            **{n: {"ros__parameters": {"schedule.enabled": True}} for n in ("controller", "compensator")},
+            "reference": {"ros__parameters": {"kind": "steps", "step_times_s": list(times),
+                                              "step_values_rad": list(values),
+                                              "duration_s": ENVELOPE_DURATION_S}}}
+
+
 def config_files() -> dict[str, dict]:
     """file name (in config/) -> YAML document."""
     files = {DEFAULT_CONFIG[law]: config_document(law) for law in DEFAULT_CONFIG}
     for name, (a, d) in CORNERS.items():
         files[f"{name}.yaml"] = {"plant": {"ros__parameters": {"CLalpha_factor": a, "CLdelta_factor": d}}}
+    files["envelope.yaml"] = envelope_document()
     return files
 
 

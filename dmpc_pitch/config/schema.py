@@ -28,8 +28,10 @@ from ..core.params import (
     spec,
 )
 from ..core.reference import ReferenceParams
+from ..core.scheduling import ScheduleParams
 from ..core.supervisor import SupervisorParams
 from ..core.telemetry import TelemetryParams
+from ..core.trajectory import FlightProfileParams
 from .kinds import NODE_KINDS
 from .scenario import LoopParams
 from .topics import LOOP_TOPICS
@@ -224,15 +226,17 @@ TELEMETRY = Group(TelemetryParams, prefix="telemetry.")
 SAFETY = Group(SupervisorParams, prefix="safety.")
 DESIGN_MODEL = Group(RocketParams, prefix="model.")
 NONLINEAR = Group(NonlinearBodyParams, prefix="nonlinear.")
+PROFILE = Group(FlightProfileParams, prefix="profile.")
+SCHEDULE = Group(ScheduleParams, prefix="schedule.")
 
 NODES: dict[str, tuple[Group, ...]] = {
     "plant": (*SHARED, Group(LoopParams, include=("body",)), Group(PlantRunParams), Group(RocketParams),
-              NONLINEAR),
+              NONLINEAR, PROFILE),
     "actuator": (*SHARED, Group(ActuatorParams)),
     "sensor": (*SHARED, Group(SensorParams), Group(ImuParams)),
     "controller": (*SHARED, FIN_LIMIT, Group(DMPCParams), DESIGN_MODEL, Group(ExplicitGainsParams),
-                   TELEMETRY, SAFETY),
-    "compensator": (*SHARED, FIN_LIMIT, Group(CompensatorParams), TELEMETRY, SAFETY),
+                   TELEMETRY, SAFETY, SCHEDULE),
+    "compensator": (*SHARED, FIN_LIMIT, Group(CompensatorParams), TELEMETRY, SAFETY, SCHEDULE),
     "reference": (*SHARED, Group(ReferenceParams)),
     "recorder": (Group(RecorderParams),),
     "replay": (Group(ReplayParams),),

@@ -21,11 +21,10 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from ..config.build import body_from_config
 from ..config.scenario import LoopParams
-from ..config.schema import NONLINEAR, PlantRunParams
+from ..config.schema import PlantRunParams
 from ..config.topics import TOPICS
-from ..core.body_linear import LinearBody
-from ..core.body_nonlinear import NonlinearBody
 from ..core.params import RocketParams
 from ..timing.lockstep import CountedStream
 from .base import GraphNode, publisher_qos, run
@@ -38,10 +37,7 @@ class PlantNode(GraphNode):
     def __init__(self, args: list[str]):
         super().__init__("plant", args)
         rocket = self.config[RocketParams]
-        if self.config[LoopParams].body == "linear":
-            self.body = LinearBody(rocket)
-        else:
-            self.body = NonlinearBody(rocket, self.config[NONLINEAR])
+        self.body = body_from_config(self.config)
         self.run_p: PlantRunParams = self.config[PlantRunParams]
         self.dt_ns = self.timing.dt_ns
         self.end_ns = int(round(self.run_p.duration_s * 1e9)) or None
