@@ -47,6 +47,7 @@ KEEP = ("pitch_rad", "rate_rad_s", "command_rad")
 AIM_BATCH_S = 10.0           # aim: 1000 runs of 50 s at 1 ms in under 10 s
 AIM_RATIO = 20.0             # ... at least 20x faster than the baseline
 AIM_DMPC_STEP_US = 2.0       # ... and a DMPC step under 2 us
+AIM_SCHEDULED_STEP_US = 5.0  # ... and a scheduled DMPC tick (redesign included) under 5 us
 SMALL_STEP_RAD = 0.01        # a step small enough that neither controller reaches the limit
 
 
@@ -170,7 +171,47 @@ def controller_step_costs(number: int = 20000, repeat: int = 7) -> dict:
     out["compensator_step_us"] = _best_us(lambda: comp.step(0, 0.1, 0.02, 0.01), number, repeat)
     out["compensator_numpy_us"] = _best_us(lambda: comp_np(0, 0.1, 0.02, 0.01),
                                            max(number // 10, 1), repeat)
+    out.update(scheduled_step_costs(number, repeat))
     out["call_overhead_us"] = _best_us(lambda: None, number, repeat)
+    return out
+
+
+def _flying(law, V0: float = 75.0, rho0: float = 1.225):
+    """A tick of ``law`` at a flight condition that moves every tick (10 ms apart):
+    ``tick()`` steps only (the point moves by the slew), ``fed()`` also takes one airspeed
+    and one density sample first, as a node does between ticks."""
+    state = {"k": 0}
+
+    def fed():
+        k = state["k"] = state["k"] + 1
+        t = k * 10_000_000
+        law.flight.airspeed(t, V0 * (1.0 + 0.5 * (k % 2)))
+        law.flight.density(t, rho0 * (1.0 - 0.2 * (k % 2)))
+        return law.step(t, 0.1, 0.02, 0.01)
+
+    def tick():
+        k = state["k"] = state["k"] + 1
+        return law.step(k * 10_000_000, 0.1, 0.02, 0.01)
+    return tick, fed
+
+
+def scheduled_step_costs(number: int, repeat: int) -> dict:
+    """Microseconds per tick of the scheduled laws (``core.scheduling``): the DMPC's table
+    redesign (interpolation of its linear form) and step, with and without the two
+    flight-condition samples; the exact redesign (scipy) per tick; the scaled compensator."""
+    from ..core.scheduling import ScheduleParams
+
+    sp = ScheduleParams(enabled=True, max_log_rate_per_s=1e6)
+    out = {}
+    for kind in ("dmpc", "compensator"):
+        law = Scenario(loop=LoopParams(controller=kind), schedule=sp).law()
+        tick, fed = _flying(law)
+        fed()
+        out[f"scheduled_{kind}_step_us"] = _best_us(tick, number, repeat)
+        out[f"scheduled_{kind}_tick_with_samples_us"] = _best_us(fed, number, repeat)
+    exact = Scenario(schedule=sp.replace(method="exact")).law()
+    _, fed = _flying(exact)
+    out["scheduled_dmpc_exact_tick_us"] = _best_us(fed, max(number // 400, 5), 3)
     return out
 
 
@@ -281,6 +322,16 @@ def format_report(res: dict) -> str:
     lines.append(f"    Compensator.step    {s['compensator_step_us']:6.2f} us   numpy matrix form "
                  f"          {s['compensator_numpy_us']:6.2f} us   ratio "
                  f"{s['compensator_numpy_us'] / s['compensator_step_us']:.1f}x")
+    lines.append("  scheduled on the flight condition (it moves every tick; core/scheduling.py):")
+    lines.append(f"    DMPC, table redesign + step  {s['scheduled_dmpc_step_us']:6.2f} us   "
+                 f"{s['scheduled_dmpc_step_us'] / s['dmpc_step_us']:.1f}x the fixed DMPC.step   "
+                 f"aim < {AIM_SCHEDULED_STEP_US:g} us")
+    lines.append(f"      with its 2 air-data samples {s['scheduled_dmpc_tick_with_samples_us']:6.2f} us   "
+                 f"exact redesign (scipy) per tick {s['scheduled_dmpc_exact_tick_us']:8.1f} us   ratio "
+                 f"{s['scheduled_dmpc_exact_tick_us'] / s['scheduled_dmpc_tick_with_samples_us']:.0f}x")
+    lines.append(f"    compensator, q scaling + step {s['scheduled_compensator_step_us']:6.2f} us   "
+                 f"{s['scheduled_compensator_step_us'] / s['compensator_step_us']:.1f}x the fixed one; with "
+                 f"samples {s['scheduled_compensator_tick_with_samples_us']:.2f} us")
     return "\n".join(lines)
 
 

@@ -41,8 +41,8 @@ CORNERS = {f"corner_a{a}_d{d}": (a, d) for a in (0.6, 1.4) for d in (0.6, 1.4)}
 
 
 #: the envelope overlay (docs/envelope.md): the profile flown, both laws scheduled, a
-#: reference step in each phase (boost, coast, descent), 25 s apart
-ENVELOPE_STEPS = ((2.0, 27.0, 52.0, 77.0), (0.05, 0.0, 0.05, 0.0))
+#: reference step in each phase (boost, coast, descent), 33 s apart
+ENVELOPE_STEPS = ((2.0, 35.0, 68.0), (0.05, 0.0, 0.05))
 ENVELOPE_DURATION_S = 100.0
 
 

@@ -138,8 +138,11 @@ class FlightConditionMonitor:
         self.state = WAITING
         self._point_log: tuple[float, float] | None = None
         self._tick_ns: int | None = None
-        self._valid_log: tuple[float, float] | None = None
-        self._hold: tuple[int, tuple[float, float]] | None = None   # (stamp, point) last scheduled
+        self._valid_log: tuple[float, float] | None = None     # (ln V, ln rho) of the last valid pair
+        self._pair_ns: int | None = None                        # its age: the older stamp
+        self._pair_max_ns = 0                                   # and its newer stamp
+        self._hold_ns: int | None = None                        # stamp of the last point scheduled
+        self._hold_log: tuple[float, float] | None = None       # and the point
         self.age_ns: int | None = None
 
     # -- samples -------------------------------------------------------------------------
@@ -163,6 +166,7 @@ class FlightConditionMonitor:
             a, d = self._last["airspeed"], self._last["density"]
             if a is not None and d is not None:
                 self._valid_log = (math.log(a[1]), math.log(d[1]))
+                self._pair_ns, self._pair_max_ns = (a[0], d[0]) if a[0] <= d[0] else (d[0], a[0])
             self.counts["accepted"] += 1
             return None
         if reason != "stamp" and t_ns is not None:
@@ -181,34 +185,36 @@ class FlightConditionMonitor:
     # -- the point of a tick ---------------------------------------------------------------
     def point_log(self, t_ns: int) -> tuple[float, float]:
         """The schedule point (ln V, ln rho) of the law tick at ``t_ns`` (module doc)."""
-        a, d = self._last["airspeed"], self._last["density"]
-        if a is not None and d is not None and max(a[0], d[0]) > t_ns + self._stale_ns:
+        pair_ns, stale_ns = self._pair_ns, self._stale_ns
+        if pair_ns is not None and self._pair_max_ns > t_ns + stale_ns:
             # stamped ahead of the law's clock by more than stale_s: a wrong time base;
             # the samples are dropped (so that later, correct ones are taken again)
             self.counts["discarded_future"] += 1
             self._last = {"airspeed": None, "density": None}
             self._seen = {"airspeed": None, "density": None}
-            a = d = None
-        if a is not None and d is not None and t_ns - min(a[0], d[0]) <= self._stale_ns:
-            state, target = SCHEDULED, self._valid_log
-            self._hold = (min(a[0], d[0]), target)
-        elif self._hold is not None and t_ns - self._hold[0] <= self._fallback_ns:
-            state, target = HOLDING, self._hold[1]
+            self._pair_ns = pair_ns = None
+        if pair_ns is not None and t_ns - pair_ns <= stale_ns:
+            state = SCHEDULED
+            target = self._hold_log = self._valid_log
+            self._hold_ns = pair_ns
+        elif self._hold_ns is not None and t_ns - self._hold_ns <= self._fallback_ns:
+            state, target = HOLDING, self._hold_log
         else:
-            state = DESIGN if self._hold is not None or self.state != WAITING else WAITING
+            state = DESIGN if self._hold_ns is not None or self.state != WAITING else WAITING
             target = self._design_log
-        self.age_ns = None if self._hold is None else t_ns - self._hold[0]
+        self.age_ns = None if self._hold_ns is None else t_ns - self._hold_ns
         if state != self.state:
             self._transition(state)
         self.counts[_TICKS[state]] += 1
         last, pl = self._tick_ns, self._point_log
-        if pl is None or last is None or t_ns <= last:
-            pl = target if pl is None else pl
-        elif pl != target:
+        if pl is None:
+            pl = target
+        elif pl != target and last is not None and t_ns > last:
             step = self.p.max_log_rate_per_s * (t_ns - last) * 1e-9
-            lv, lr = pl
-            gv, gr = target
-            pl = (lv + max(-step, min(step, gv - lv)), lr + max(-step, min(step, gr - lr)))
+            dv, dr = target[0] - pl[0], target[1] - pl[1]
+            dv = step if dv > step else (-step if dv < -step else dv)
+            dr = step if dr > step else (-step if dr < -step else dr)
+            pl = target if (dv == target[0] - pl[0] and dr == target[1] - pl[1]) else (pl[0] + dv, pl[1] + dr)
         self._point_log, self._tick_ns = pl, t_ns
         return pl
 
@@ -275,7 +281,7 @@ def _compile(p: int, entry, limit_rad: float, args: str, prelude: list[str], ext
             return f"{e} * {var}"
         if e == 0.0:
             return None
-        return var if (e == 1.0 and var == "u") else f"{e!r} * {var}"
+        return var if e == 1.0 else f"{e!r} * {var}"
 
     offL, offd, offM, offN, offE = 0, p, p + 3, p + 3 + p * p, p + 3 + p * p + p
     lines = [f"def kernel(z, w, yp, q, {args}):"]
@@ -407,7 +413,11 @@ class DMPCSchedule:
         self.F = F
         span = F.max(axis=(0, 1)) - F.min(axis=(0, 1))
         scale = np.maximum(np.abs(F).max(axis=(0, 1)), 1e-300)
-        self.varying = np.flatnonzero(span > 1e-15 * scale)
+        moving = np.flatnonzero(span > 1e-15 * scale)
+        # an entry that is minus an earlier one everywhere (the DMPC's -Kd) is not interpolated
+        self.negated = {int(k): int(k0) for i, k in enumerate(moving) for k0 in moving[:i]
+                        if np.array_equal(F[:, :, k], -F[:, :, k0])}
+        self.varying = np.array([k for k in moving if int(k) not in self.negated], dtype=int)
         self.constant = F[0, 0].copy()
         LV, LR = np.meshgrid(self.lv, self.lr, indexing="ij")
         self.exponents = [self._exponents(F[:, :, k], LV, LR) for k in self.varying]
@@ -458,6 +468,8 @@ class DMPCSchedule:
         factors = np.array([math.exp(ea * lr + eb * lv) for ea, eb in self.exponents])
         v = self.constant.copy()
         v[self.varying] = g * factors
+        for k, k0 in self.negated.items():
+            v[k] = -v[k0]
         return _unflat(v, self.p_states, self.Ts_s)
 
     def exact(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
@@ -486,17 +498,30 @@ class ScheduledDMPC(_ScheduledLaw):
         const = s.constant.tolist()
 
         def entry(k):
+            if k in s.negated:
+                return f"(-c{where[s.negated[k]]})"
             return f"c{where[k]}" if k in where else const[k]
 
         pairs = sorted({e for e in s.exponents if e != (0, 0)})
         factor = {e: f"g{n}" for n, e in enumerate(pairs)}
-        prelude = [f"{', '.join(f'a{i}' for i in range(3 * nv))}, = a"] if nv else []
+        # the cell and triangle of (ln V, ln rho), as DMPCSchedule.locate, written inline
+        prelude = [f"x = (lv - {s.lv0!r}) * {1.0 / s.hv!r}", f"y = (lr - {s.lr0!r}) * {1.0 / s.hr!r}",
+                   "i = int(x) if x > 0.0 else 0", "j = int(y) if y > 0.0 else 0",
+                   f"if i > {s.nv - 2}:", f"    i = {s.nv - 2}", f"if j > {s.nr - 2}:", f"    j = {s.nr - 2}",
+                   "fx = x - i", "fy = y - j",
+                   "fx = 0.0 if fx < 0.0 else (1.0 if fx > 1.0 else fx)",
+                   "fy = 0.0 if fy < 0.0 else (1.0 if fy > 1.0 else fy)",
+                   "if fx + fy <= 1.0:", f"    a = LOW[i * {s.nr - 1} + j]", "    gx, gy = fx, fy",
+                   "else:", f"    a = UP[i * {s.nr - 1} + j]", "    gx, gy = 1.0 - fx, 1.0 - fy"]
+        prelude += [f"{', '.join(f'a{i}' for i in range(3 * nv))}, = a"] if nv else []
         prelude += [f"g{n} = exp({ea!r} * lr + {eb!r} * lv)" for n, (ea, eb) in enumerate(pairs)]
         for j, e in enumerate(s.exponents):
             g = f"a{3 * j} + gx * a{3 * j + 1} + gy * a{3 * j + 2}"
             prelude.append(f"c{j} = ({g}) * {factor[e]}" if e in factor else f"c{j} = {g}")
-        self._kernel = _compile(s.p_states, entry, self.limit_rad, "a, gx, gy, lv, lr", prelude,
-                                extra={"exp": math.exp})
+        low = [c[0] for row in s.cells for c in row]
+        up = [c[1] for row in s.cells for c in row]
+        self._kernel = _compile(s.p_states, entry, self.limit_rad, "lv, lr", prelude,
+                                extra={"exp": math.exp, "LOW": low, "UP": up})
         offN = s.p_states + 3 + s.p_states ** 2
         self._N_const = not np.any((s.varying >= offN) & (s.varying < offN + s.p_states))
         self._N = s.constant[offN:offN + s.p_states].copy()
@@ -514,8 +539,7 @@ class ScheduledDMPC(_ScheduledLaw):
         lv, lr = self.flight.point_log(t_ns)
         if self.sp.method == "exact":
             return self._step_exact(math.exp(lv), math.exp(lr), ref_rad, pitch_rad, rate_rad_s)
-        a, gx, gy = self.schedule.locate(lv, lr)
-        u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s, a, gx, gy, lv, lr)
+        u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s, lv, lr)
         self.u_rad = u
         return u
 
