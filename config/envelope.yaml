@@ -14,12 +14,10 @@ reference:
     kind: steps
     step_times_s:
     - 2.0
-    - 27.0
-    - 52.0
-    - 77.0
+    - 35.0
+    - 68.0
     step_values_rad:
     - 0.05
     - 0.0
     - 0.05
-    - 0.0
     duration_s: 100.0
