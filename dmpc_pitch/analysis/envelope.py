@@ -137,6 +137,11 @@ def margins_along(bases: dict[str, Scenario], times_s, n_freq: int) -> dict:
         sched = case(sc, "scheduled", 1.0, 1.0).law()
         fixed = case(sc, "fixed", 1.0, 1.0).law()
         omega = mg.frequency_grid(sc.Ts_s, n_freq)
+        d = sc.nominal_design_rocket()
+        P = mg.plant_discrete(d, sc.actuator, sc.sensor, sc.Ts_s)
+        m = mg.margins(mg.loop_transfer(P, _feedback(fixed, "fixed", d.u_m_s, d.rho_kg_m3)), omega)
+        out[f"{kind}/design_point"] = {k: m[k] for k in ("gain_margin_db", "phase_margin_deg",
+                                                         "delay_margin_s", "closed_loop_stable")}
         for mode, law in (("fixed", fixed), ("scheduled", sched)):
             rows, radius = [], {name: [] for name, _, _ in PLANTS}
             for V, rho in cond:
@@ -476,7 +481,15 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
         L.append(f"| {key} | {_f(s['min_gm_db'], 1)} | {s['min_gm_t_s']:g} ({s['min_gm_q_Pa'] * 1e-3:.2f}) | "
                  f"{_f(s['min_pm_deg'], 1)} | {s['min_pm_t_s']:g} | {_f(s['min_dm_s'], 3)} | "
                  f"{s['unstable_points']} | {worst:.6f} ({'stable' if worst < 1 else 'unstable'}) |")
-    L += ["", f"![margins against q and time]({rel['margins']})", "",
+    L += ["", "At the design point itself both variants are the same law; its margins there: "
+          + "; ".join(f"{kind} {_f(res['margins'][f'{kind}/design_point']['gain_margin_db'], 1)} dB, "
+                      f"{_f(res['margins'][f'{kind}/design_point']['phase_margin_deg'], 1)} deg, "
+                      f"{_f(res['margins'][f'{kind}/design_point']['delay_margin_s'], 3)} s"
+                      for kind in CONTROLLERS)
+          + ". Scheduling can at best keep the design point's margins along the flight; the "
+          "compensator's are thin there already. In the figure, points where the linearized loop is "
+          "unstable are left out (the table counts them).", "",
+          f"![margins against q and time]({rel['margins']})", "",
           "## Air data lost in flight", "",
           f"The scheduled laws on the nominal plant with the airspeed NaN from {res['loss_at_s']:g} s on "
           "(the density still valid): the law holds the last valid point, then flies its design point.", "",
@@ -522,10 +535,15 @@ def findings(res: dict, S: dict) -> list[str]:
         if mode != "scheduled":
             continue
         fixed = res["runs"][f"{kind}/fixed/{plant}"]
-        if r["rms_mrad"] > fixed["rms_mrad"]:
-            worse.append(f"{kind} at {plant} ({fixed['rms_mrad']:.2f} -> {r['rms_mrad']:.2f} mrad)")
-    out.append("- Runs where the scheduled law tracked worse than the fixed one: "
-               + ("; ".join(worse) if worse else "none") + ".")
+        what = [f"{label} {fixed[k]:.{nd}f} -> {r[k]:.{nd}f} {unit}"
+                for k, label, unit, nd in (("rms_mrad", "RMS", "mrad", 2),
+                                           ("worst_overshoot_pct", "worst overshoot", "%", 1),
+                                           ("fin_at_limit_pct", "time at the fin limit", "%", 1))
+                if r[k] > fixed[k] + (0.005 if nd == 2 else 0.05)]
+        if what:
+            worse.append(f"{kind} at {plant} ({', '.join(what)})")
+    out.append("- Where the scheduled law did worse than the fixed one (tracking RMS, worst overshoot or "
+               "time at the fin limit): " + ("; ".join(worse) if worse else "nowhere") + ".")
     return out
 
 
