@@ -138,6 +138,20 @@ def test_body_along_the_profile_follows_it_and_reports_the_axial_force():
     assert body.axial_force_N > 0                        # boost: the profile needs thrust
 
 
+def test_profile_time_starts_at_the_reset():
+    """A real-time plant resets at a clock time far from 0: the flight is the same."""
+    prof = FlightProfileParams(enabled=True)
+    a, b = TrajectoryBody(RocketParams(), prof), TrajectoryBody(RocketParams(), prof)
+    t0 = 1_765_000_000_123_456_789
+    b.reset(t0)
+    for k in range(1, 400):
+        d = 0.01 * math.sin(0.05 * k)
+        ya = a.step(k * 25_000_000, d)
+        yb = b.step(t0 + k * 25_000_000, d)
+        assert yb == pytest.approx(ya, rel=1e-12, abs=1e-15)
+    assert b.flight_condition() == pytest.approx(a.flight_condition(), rel=1e-12)
+
+
 # --------------------------------------------------------------------------------------
 # The scheduled DMPC
 # --------------------------------------------------------------------------------------

@@ -123,9 +123,10 @@ class TrajectoryBody:
         self.reset()
 
     def reset(self, t_ns: int = 0, pitch_rad: float = 0.0) -> None:
-        """w = Q = 0, Theta = ``pitch_rad``, fin at 0, at time ``t_ns``."""
+        """w = Q = 0, Theta = ``pitch_rad``, fin at 0, at time ``t_ns``: the profile's time 0
+        (a real-time plant starts at a clock time far from 0)."""
         self.x = (0.0, 0.0, float(pitch_rad))
-        self.t_ns = int(t_ns)
+        self.t_ns = self.start_ns = int(t_ns)
         self.delta = 0.0
         self.axial_force_N = 0.0
 
@@ -159,7 +160,7 @@ class TrajectoryBody:
         d1 = float(deflection_rad)
         if dt_ns > 0:
             # substeps never straddle a row of the profile (u' jumps there)
-            cuts = [b for b in self._breaks if self.t_ns < b < t_ns]
+            cuts = [b + self.start_ns for b in self._breaks if self.t_ns < b + self.start_ns < t_ns]
             x, t0, d0 = self.x, self.t_ns, self.delta
             for a, b in pairwise([self.t_ns, *cuts, int(t_ns)]):
                 n = -(-(b - a) // self._h_max_ns)
@@ -168,14 +169,19 @@ class TrajectoryBody:
                     ta = a + (b - a) * i // n
                     f0 = (ta - t0) / dt_ns
                     f1 = (a + (b - a) * (i + 1) // n - t0) / dt_ns
-                    x = self._rk4(ta * 1e-9, x, d0 + (d1 - d0) * f0, d0 + (d1 - d0) * f1, h)
+                    x = self._rk4((ta - self.start_ns) * 1e-9, x, d0 + (d1 - d0) * f0, d0 + (d1 - d0) * f1, h)
             if not all(math.isfinite(v) for v in x):
                 raise FloatingPointError(f"body: state {x} is not finite")
             self.x = x
         self.t_ns = int(t_ns)
         self.delta = d1
-        _, self.axial_force_N = self._deriv(self._air(self.t_ns * 1e-9), self.x, d1)
+        _, self.axial_force_N = self._deriv(self._air(self.flight_time_s), self.x, d1)
         return self.output()
+
+    @property
+    def flight_time_s(self) -> float:
+        """Time since the start of the profile (the last reset) [s]."""
+        return (self.t_ns - self.start_ns) * 1e-9
 
     def output(self) -> tuple[float, float]:
         """Pitch rate Q [rad/s] and pitch Theta [rad] (about the trajectory's attitude)."""
@@ -183,12 +189,12 @@ class TrajectoryBody:
 
     def flight_condition(self) -> tuple[float, float]:
         """(true airspeed V = sqrt(u^2 + w^2) [m/s], ISA density [kg/m^3]) now."""
-        u, _, h = self.profile.at(self.t_ns * 1e-9)
+        u, _, h = self.profile.at(self.flight_time_s)
         w = self.x[0]
         return math.sqrt(u * u + w * w), density_kg_m3(h)
 
     @property
     def alpha_rad(self) -> float:
-        u, _, _ = self.profile.at(self.t_ns * 1e-9)
+        u, _, _ = self.profile.at(self.flight_time_s)
         w, Q, _ = self.x
         return math.atan((w + Q * self.c.lcp_q) / u)
