@@ -31,7 +31,8 @@ from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..core.supervisor import ERROR, WARN, Supervisor
 from ..timing.lockstep import SamplePairing
-from .base import GraphNode, publisher_qos
+from .air_data import AirDataSubscriber
+from .base import GraphNode, publisher_qos, subscriber_qos
 from .msgs import diagnostic_array, imu_sample
 
 
@@ -48,6 +49,8 @@ class PitchControlNode(GraphNode):
         self.msg = Float64()
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
+        self.air_data = AirDataSubscriber.for_law(self, self.law,
+                                                  subscriber_qos(self.sim, self.runtime.queue_depth))
         self.pairing = SamplePairing(self._tick_index)
         self.command_rad = 0.0
         self.last_arrival_ns = None
@@ -148,8 +151,11 @@ class PitchControlNode(GraphNode):
 
     def publish_diagnostics(self) -> None:
         health = self.sup.health()
-        self.diag_pub.publish(diagnostic_array(health, self.diag_name, self.sub_imu.topic_name,
-                                               self.get_clock().now().to_msg()))
+        arr = diagnostic_array(health, self.diag_name, self.sub_imu.topic_name,
+                               self.get_clock().now().to_msg())
+        if self.air_data is not None:
+            arr.status.append(self.air_data.status(f"{self.get_name()}: flight condition"))
+        self.diag_pub.publish(arr)
 
     def on_tick(self) -> None:
         """Period watchdog (real time); a served take-over subscription is dropped here."""

@@ -27,6 +27,7 @@ from ..config.schema import PlantRunParams
 from ..config.topics import TOPICS
 from ..core.params import RocketParams
 from ..timing.lockstep import CountedStream
+from .air_data import AirDataPublisher
 from .base import GraphNode, publisher_qos, run
 
 #: clock time after which the run counts as warmed up (stats: steady_speed)
@@ -43,6 +44,8 @@ class PlantNode(GraphNode):
         self.end_ns = int(round(self.run_p.duration_s * 1e9)) or None
         self.pub_pitch = self.loop_publisher(Float64, "pitch_true")
         self.pub_rate = self.loop_publisher(Float64, "rate_true")
+        self.air_data = AirDataPublisher.for_plant(self, self.body, self.timing.Ts_ns,
+                                                   publisher_qos(self.runtime.queue_depth))
         self.msg = Float64()
         self.progress_every_ns = int(round(self.run_p.progress_s * 1e9))
         self.next_progress_ns = self.progress_every_ns
@@ -137,6 +140,8 @@ class PlantNode(GraphNode):
             c = self.clock_msg.clock
             c.sec, c.nanosec = divmod(t_ns, 1_000_000_000)
             self.pub_clock.publish(self.clock_msg)
+        if self.air_data is not None:
+            self.air_data.publish(t_ns)
         m = self.msg
         m.data = pitch
         self.pub_pitch.publish(m)
