@@ -57,7 +57,6 @@ plant:
     - 3400.0
     - 3000.0
     - 1000.0
-    profile.air_data_rate_hz: 100.0
 actuator:
   ros__parameters:
     omega_rad_s: 87.96459430051421

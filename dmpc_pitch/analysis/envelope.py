@@ -503,10 +503,23 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
                  f"{c['holds']} | {c['fallbacks']} | {_f(r['fin_at_limit_pct'], 1)} |")
     L += ["", f"![air data lost]({rel['loss']})", "", "## What scheduling bought, and where it did not", ""]
     L += findings(res, S)
-    L += ["", "## What is not here", "",
-          "- The node graph does not yet carry the flight condition: the plant node flies the profile "
-          "(`profile.enabled`), but no air-data topics are published, so a scheduled controller node stays "
-          "at its design point (state `waiting`). The comparison above is offline only.",
+    L += ["", "## In the node graph", "",
+          "With `profile.enabled` the plant node flies the profile and publishes the flight condition at "
+          "every law tick on `air_data/airspeed` (true airspeed [m/s]) and `air_data/density` (air density "
+          "[kg/m^3]), both `std_msgs/Float64`, relative names (remap them onto a real air-data computer's "
+          "topics; docs/topics.md). A controller with `schedule.enabled` subscribes to both, stamps each "
+          "sample with its clock at arrival (Float64 has no header) and applies the rules above to those "
+          "stamps; its /diagnostics array gets a second status, `<node>: flight condition`, with the state "
+          "(`scheduled`, `holding`, `design`, `waiting`; WARN unless scheduled) and the counters. "
+          "`dmpc-pitch run --config dmpc_nominal.yaml --config envelope.yaml` flies this report's "
+          "scheduled case through the graph. The samples are not paired with the ticks: a tick uses the "
+          "sample of its own time or, when that arrives after the tick's Imu, the one before, so the "
+          "graph's commands lie within one tick of air-data lag of the offline loop's "
+          "(`test/test_envelope_graph.py`).", "",
+          "## What is not here", "",
+          "- The comparison through the node graph (recorded, analysed): the recorder's default topics do "
+          "not include the air-data topics yet and `dmpc-pitch analyze` has no envelope metrics; the "
+          "numbers above are offline.",
           "- Compressibility, thrust misalignment and the change of mass and inertia along the flight are "
           "not modelled; gravity is off as everywhere in the package (docs/nonlinear_model.md).", ""]
     return "\n".join(L)

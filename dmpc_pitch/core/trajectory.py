@@ -49,9 +49,6 @@ class FlightProfileParams(Params):
     altitude_m: tuple = spec(PROFILE_ALTITUDE_M, "m", "docs/envelope.md, ISA (core/atmosphere.py)",
                              "geopotential altitude at each row (linear in between); density by ISA",
                              lo=H_MIN_M, hi=H_MAX_M)
-    air_data_rate_hz: float = spec(100.0, "Hz", "docs/topics.md", "real time: rate of the airspeed and "
-                                   "air_density messages (a divisor of rate_hz; sim time: every "
-                                   "controller tick)", lo=0.0, lo_open=True, hi=10000.0)
 
     def _check_relations(self) -> None:
         t, v, h = self.time_s, self.airspeed_m_s, self.altitude_m
