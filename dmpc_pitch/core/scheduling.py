@@ -29,14 +29,17 @@ model. Two scheduled laws, both ``core.laws.ControlLaw``:
 
 Both take the condition from a ``FlightConditionMonitor`` (``law.flight``): samples of
 airspeed and density with their times; at each law tick ``point(t_ns)`` gives the
-schedule point. Rules (docs/envelope.md): a sample that is not finite or outside the
-envelope box is refused (counted by reason, the previous one kept); the pair is as old as
-its older member; up to ``stale_s`` old it is used (state 'scheduled'), older the last
-valid point is held ('holding'), after ``fallback_s`` without a valid pair the law goes
-back to its design point ('design'); before any valid pair it is at the design point
-('waiting'). The point moves towards its target by at most ``max_log_rate_per_s`` in
-ln V and in ln rho per second of tick time, so a return from the design point (or a
-hold) is gradual; the first tick starts at its target.
+schedule point. Rules (docs/envelope.md): a sample that is not finite (or not a number,
+or has no integer stamp), outside the envelope box, or older than the last one of its
+kind is refused (counted by reason, the previous one kept); the pair is as old as its
+older member. Up to ``stale_s`` old it is used (state 'scheduled'); older, the last point
+scheduled is held ('holding') until ``fallback_s`` after that point's stamp, then the law
+flies its design point ('design') until a valid pair returns; before any valid pair it is
+at the design point ('waiting'). A pair stamped more than ``stale_s`` ahead of the tick
+(a wrong time base) is dropped and counted (``discarded_future``), so that samples on the
+right time base are taken again. The point moves towards its target by at most
+``max_log_rate_per_s`` in ln V and in ln rho per second of tick time, so a return from
+the design point (or a hold) is gradual; the first tick starts at its target.
 """
 
 from __future__ import annotations
