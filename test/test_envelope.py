@@ -288,6 +288,20 @@ def test_monitor_holds_then_falls_back_then_resumes():
     assert m.values()["state"] == SCHEDULED and "age_s" in m.values()
 
 
+def test_samples_from_the_future_are_dropped_and_do_not_lock_the_monitor_out():
+    sp = SP.replace(max_log_rate_per_s=1e6)
+    m = FlightConditionMonitor(sp, (75.0, 1.225))
+    m.airspeed(0, 120.0)
+    m.density(0, 1.0)
+    assert m.point(0) == pytest.approx((120.0, 1.0))
+    m.airspeed(10 ** 18, 200.0)                         # a wild stamp
+    m.density(10 ** 18, 0.5)
+    assert m.point(TS_NS) == pytest.approx((120.0, 1.0)) and m.state == HOLDING
+    assert m.counts["discarded_future"] == 1
+    assert m.airspeed(2 * TS_NS, 100.0) is None and m.density(2 * TS_NS, 1.1) is None
+    assert m.point(2 * TS_NS) == pytest.approx((100.0, 1.1)) and m.state == SCHEDULED
+
+
 def test_a_closed_loop_with_air_data_lost_in_flight_falls_back_and_stays_in_limits():
     """Along the profile the feed stops at 8 s: the law holds, then flies the design point."""
     prof = FlightProfileParams(enabled=True)
