@@ -31,7 +31,8 @@ from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..core.supervisor import ERROR, WARN, Supervisor
 from ..timing.lockstep import SamplePairing
-from .base import GraphNode, publisher_qos
+from .air_data import AirDataSubscriber
+from .base import GraphNode, publisher_qos, subscriber_qos
 from .msgs import diagnostic_array, imu_sample_from_cdr
 
 
@@ -49,6 +50,8 @@ class PitchControlNode(GraphNode):
         # serialized: read straight from the bytes (msgs.imu_sample_from_cdr)
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True, raw=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
+        self.air_data = AirDataSubscriber.for_law(self, self.law,
+                                                  subscriber_qos(self.sim, self.runtime.queue_depth))
         self.pairing = SamplePairing(self._tick_index)
         self.command_rad = 0.0
         self.last_arrival_ns = None
@@ -159,8 +162,11 @@ class PitchControlNode(GraphNode):
 
     def publish_diagnostics(self) -> None:
         health = self.sup.health()
-        self.diag_pub.publish(diagnostic_array(health, self.diag_name, self.sub_imu.topic_name,
-                                               self.get_clock().now().to_msg()))
+        arr = diagnostic_array(health, self.diag_name, self.sub_imu.topic_name,
+                               self.get_clock().now().to_msg())
+        if self.air_data is not None:
+            arr.status.append(self.air_data.status(f"{self.get_name()}: flight condition"))
+        self.diag_pub.publish(arr)
 
     def close(self) -> None:
         """The Supervisor's counters (trips, refusals, held ticks, ...) go into the stats too."""
