@@ -59,6 +59,7 @@ controller:
     ar_reading: exp(-Ts/Tr)
     model_delay_s: 0.015
     realization: companion
+    model_error_filter_s: 0.0
     model.ne: 2.8284271247461903
     model.l_m: 3.386
     model.m_kg: 260.0

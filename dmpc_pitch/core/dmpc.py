@@ -21,6 +21,24 @@ applied, after the fin limit.
 Only ym - ym_d enters the law, and for the integrating part that difference is K times
 the integral of u over the last delay window, so no integrator state is kept:
 ym2 - ym2_d = K (Ts sum_{i=1..m} u(k-i) + f u(k-m-1)) for delay = m Ts + f.
+
+Model-error filter (not in the paper; ``DMPCParams.model_error_filter_s`` = Tf, 0 = off,
+which is the paper's law exactly). The internal-model-control remedy for model mismatch:
+the model error e(k) = yp(k) - ym_d(k) of eq. (19) is fed back through a first-order
+low-pass of unit DC gain,
+
+    e_f(k) = af e_f(k-1) + (1 - af) e(k),   af = exp(-Ts/Tf),
+    yp0(k) = ym(k) + e_f(k)                                           (eq. (19) filtered)
+
+so the loop gain from a plant/model mismatch falls above 1/Tf while the nominal response
+(model = plant: e = 0) and the steady state (unit DC gain) are unchanged. ym and ym_d
+contain the integrator K/s; it cancels without an integrator state: s(k) = e_f(k) + ym2(k)
+satisfies
+
+    s(k) = af s(k-1) + (1 - af) (yp(k) - ym1_d(k) + ym2(k) - ym2_d(k)) + af K Ts u(k-1),
+
+(because ym2(k) = ym2(k-1) + K Ts u(k-1)), and yp0(k) = ym1(k) + s(k); ym2 - ym2_d is the
+finite window above. So the filter adds one stable state (pole af) to the linear form.
 """
 
 from __future__ import annotations
@@ -65,6 +83,7 @@ class DMPCDesign:
     Cd: np.ndarray = field(default=None, repr=False)
     delay_whole: int = 0     # m in delay = m Ts + f
     delay_frac_s: float = 0.0
+    af: float = 0.0          # pole of the model-error filter (0: off, eq. (19) as printed)
 
     @property
     def n(self) -> int:
@@ -153,7 +172,7 @@ def design_dmpc(num, den, p: DMPCParams, Ts_s: float) -> DMPCDesign:
     return DMPCDesign(Ts_s=Ts, H=H, ar=ar, Am1=Am1, Bm1=Bm1, Cm1=Cm1, K=K, g0=g0, Kd=Kd,
                       Kxm1=np.asarray(Kxm1), delay_s=p.model_delay_s, decomposition=dec,
                       Ad=Ad, Bd_old=G_old[:, 0], Bd_new=G_new[:, 0], Cd=ssc.C[0],
-                      delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts)
+                      delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts, af=p.filter_pole(Ts))
 
 
 def with_reference_pole(d: DMPCDesign, ar: float) -> DMPCDesign:
@@ -167,7 +186,11 @@ def linear_form(d: DMPCDesign) -> LinearForm:
     z = [xm1 (n), xd (n), u(k-1), ..., u(k-m-1)]: the undelayed and delayed model states
     and the past applied inputs; yp0 = yp - ym_d + ym (eq. (19)) is folded into L, and
     for the integrating part ym2 - ym2_d = K (Ts sum u(k-i) + f u(k-m-1)) (module doc).
+    With the model-error filter on (af > 0) z ends with s(k-1) (module doc) and
+    u = Kd w - Kd (1 - af) yp + L z.
     """
+    if d.af > 0.0:
+        return _filtered_form(d)
     n, m = d.n, d.delay_whole
     nh = m + 1
     p = 2 * n + nh
@@ -190,6 +213,55 @@ def linear_form(d: DMPCDesign) -> LinearForm:
     for i in range(1, nh):
         M[2 * n + i, 2 * n + i - 1] = 1.0
     return LinearForm(L=L, d=np.array([d.Kd, -d.Kd, 0.0]), M=M, N=N, E=np.zeros((p, 3)), Ts_s=d.Ts_s)
+
+
+def _model_shift(d: DMPCDesign):
+    """(M, N) of the models and the input history on [xm1, xd, u(k-1..k-m-1)] (eq. (19))."""
+    n, m = d.n, d.delay_whole
+    p = 2 * n + m + 1
+    M = np.zeros((p, p))
+    N = np.zeros(p)
+    M[:n, :n] = d.Am1
+    N[:n] = d.Bm1
+    M[n:2 * n, n:2 * n] = d.Ad
+    M[n:2 * n, 2 * n + m] = d.Bd_old                # u(k-m-1)
+    if m == 0:
+        N[n:2 * n] += d.Bd_new                      # u(k-m) = u(k)
+    else:
+        M[n:2 * n, 2 * n + m - 1] = d.Bd_new        # u(k-m)
+    N[2 * n] = 1.0                                  # history shift: u(k) becomes u(k-1)
+    for i in range(1, m + 1):
+        M[2 * n + i, 2 * n + i - 1] = 1.0
+    return M, N
+
+
+def _filtered_form(d: DMPCDesign) -> LinearForm:
+    """The form with the model-error filter: z = [xm1, xd, u(k-1..k-m-1), s(k-1)] (module doc).
+
+    s(k) = r . z + (1 - af) yp with r = [0, -(1 - af) Cd, (1 - af) c2 + af K Ts e_0, af],
+    c2 . hist = ym2 - ym2_d; u = Kd w + (Kxm1 - Kd Cm1) xm1 - Kd s(k) (eq. (20)).
+    """
+    n, m, af = d.n, d.delay_whole, d.af
+    M0, N0 = _model_shift(d)
+    p0 = M0.shape[0]
+    p = p0 + 1
+    c2 = np.zeros(m + 1)
+    c2[:m] = d.K * d.Ts_s
+    c2[m] += d.K * d.delay_frac_s
+    r = np.zeros(p)
+    r[n:2 * n] = -(1.0 - af) * d.Cd
+    r[2 * n:p0] = (1.0 - af) * c2
+    r[2 * n] += af * d.K * d.Ts_s                   # ym2(k) - ym2(k-1) = K Ts u(k-1)
+    r[p0] = af
+    L = -d.Kd * r
+    L[:n] += d.Kxm1 - d.Kd * d.Cm1
+    M = np.zeros((p, p))
+    M[:p0, :p0] = M0
+    M[p0] = r
+    N = np.append(N0, 0.0)
+    E = np.zeros((p, 3))
+    E[p0, 1] = 1.0 - af
+    return LinearForm(L=L, d=np.array([d.Kd, -d.Kd * (1.0 - af), 0.0]), M=M, N=N, E=E, Ts_s=d.Ts_s)
 
 
 class DMPC(LinearLaw):
@@ -232,21 +304,29 @@ class DMPC(LinearLaw):
         d = self.design
         z = np.asarray(self._z)
         n, m = d.n, d.delay_whole
-        xm1, xd, hist = z[:n], z[n:2 * n], z[2 * n:]
-        ym_minus_ymd = float(d.Cm1 @ xm1 - d.Cd @ xd
-                             + d.K * (d.Ts_s * hist[:m].sum() + d.delay_frac_s * hist[m]))
-        yp0 = yp_rad + ym_minus_ymd                             # eq. (19)
+        xm1, xd, hist = z[:n], z[n:2 * n], z[2 * n:2 * n + m + 1]
+        ym2_minus_ym2d = d.K * (d.Ts_s * hist[:m].sum() + d.delay_frac_s * hist[m])
+        if d.af > 0.0:                 # model-error filter: s(k) = e_f(k) + ym2(k) (module doc)
+            e = yp_rad - float(d.Cd @ xd) + ym2_minus_ym2d
+            s = d.af * z[-1] + (1.0 - d.af) * e + d.af * d.K * d.Ts_s * hist[0]
+            yp0 = float(d.Cm1 @ xm1) + s                         # eq. (19), filtered
+        else:
+            yp0 = yp_rad + float(d.Cm1 @ xm1 - d.Cd @ xd) + ym2_minus_ym2d   # eq. (19)
         u = d.Kd * (w_rad - yp0) + float(d.Kxm1 @ xm1)           # eq. (20)
         u = float(np.clip(u, -self.limit_rad, self.limit_rad))
         u_new = u if m == 0 else hist[m - 1]
         xd = d.Ad @ xd + d.Bd_old * hist[m] + d.Bd_new * u_new
         xm1 = d.Am1 @ xm1 + d.Bm1 * u
         hist = np.concatenate([[u], hist[:-1]])
-        self._z = [float(v) for v in np.concatenate([xm1, xd, hist])]
+        tail = [s] if d.af > 0.0 else []
+        self._z = [float(v) for v in np.concatenate([xm1, xd, hist, tail])]
         self.u_rad = u
         return u
 
     def internals(self) -> dict:
         """Model states for logging: xm1, delayed model state, input history."""
-        n = self.design.n
-        return dict(xm1=self._z[:n], xd=self._z[n:2 * n], u_hist=self._z[2 * n:])
+        n, m = self.design.n, self.design.delay_whole
+        out = dict(xm1=self._z[:n], xd=self._z[n:2 * n], u_hist=self._z[2 * n:2 * n + m + 1])
+        if self.design.af > 0.0:
+            out["model_error_filter"] = self._z[-1]
+        return out

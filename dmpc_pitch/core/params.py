@@ -274,11 +274,19 @@ class DMPCParams(Params):
     realization: str = spec("companion", "", "docs/paper_gaps.md, gap 4",
                             "state-space form of Gmp(z): 'companion' (MATLAB tf2ss) or 'observable'",
                             choices=("companion", "observable"))
+    model_error_filter_s: float = spec(0.0, "s", "not in paper (core/dmpc.py, IMC robustness filter)",
+                                       "time constant Tf of a first-order low-pass on the model error "
+                                       "yp - ym_d of eq. (19) (0: off, the paper's law)", lo=0.0, hi=100.0)
 
     def ar(self, Ts_s: float) -> float:
         """Reference-model pole ar from Tr at the sampling time Ts (docs/paper_gaps.md, gap 3)."""
         k = 1.0 if self.ar_reading == "exp(-Ts/Tr)" else 3.0
         return math.exp(-k * Ts_s / self.Tr_s)
+
+    def filter_pole(self, Ts_s: float) -> float:
+        """Pole af = exp(-Ts/Tf) of the model-error filter (0: no filter)."""
+        Tf = self.model_error_filter_s
+        return math.exp(-Ts_s / Tf) if Tf > 0.0 else 0.0
 
 
 @dataclass(frozen=True)
