@@ -7,15 +7,20 @@ staircase, event order and fin limit), with the B runs in the last axis of every
 - the controller is designed once, on ``scenario.design_rocket`` (or the nominal rocket),
   and runs as the linear form both laws share (``core.linear_law``):
   ``u = clamp(L z + d . [w, yp, q]), z+ = M z + N u + E [w, yp, q]``;
-- the plant is varied per run, ``RocketParams.varied(CLalpha_factor, CLdelta_factor)``.
-  Only the linear body (eq. (9)-(10)) is batched; the nonlinear body is refused (run
-  ``simulate`` per run for it).
+- the plant is varied per run: ``simulate_batch`` takes CLalpha / CLdelta factors
+  (``RocketParams.varied``); ``simulate_plants`` takes any rocket per run (density,
+  airspeed, ... too) and optionally an actuator per run (bandwidth, delay Td: the loop
+  delay the controller does not know of). Only the linear body (eq. (9)-(10)) is
+  batched; the nonlinear body is refused (run ``simulate`` per run for it).
 
 How one tick is computed (same numbers as the scalar loop, to rounding):
 
 - actuator (shared by all runs): its input over the tick is a known selection of past
   commands (the delay staircase), so its P = Ts/physics_dt step outputs are one matrix
   product ``(P+1, n+R) @ (n+R, B)`` of the ZOH step matrices composed over the tick;
+  with an actuator per run the same lifted matrices are built per run (each with its own
+  delay staircase in a common ring of R past commands) and applied by one
+  ``einsum('ijb,jb->ib')``;
 - body (per run): its rate part is stepped at every physics step with its own FOH
   matrices, one elementwise product-sum ``einsum('ijb,jb->ib')`` per step; its pitch
   integrator, which feeds nothing back, is summed over the tick's steps at once;
@@ -48,7 +53,7 @@ from ..core.actuator import Actuator
 from ..core.body_linear import LinearBody
 from ..core.delay import check_delay_grid
 from ..core.limits import clamp_fin_array
-from ..core.params import ParameterError
+from ..core.params import ActuatorParams, ParameterError, RocketParams
 from ..core.reference import Reference
 from ..core.sensor import RateSensor
 from .closed_loop import SimResult
@@ -109,7 +114,17 @@ def _factors(name: str, values) -> np.ndarray:
     return a
 
 
-def _body_matrices(scenario: Scenario, a: np.ndarray, d: np.ndarray, dt_ns: int):
+def _varied_rockets(scenario: Scenario, a: np.ndarray, d: np.ndarray) -> list[RocketParams]:
+    out = []
+    for b in range(a.size):
+        try:
+            out.append(scenario.rocket.varied(float(a[b]), float(d[b])))
+        except ParameterError as exc:
+            raise ParameterError(f"run {b} of the batch: {exc}") from None
+    return out
+
+
+def _body_matrices(rockets: Sequence[RocketParams], dt_ns: int):
     """Per-run body step matrices (FOH), runs in the last axis.
 
     Each run's matrices come from the ``LinearBody`` block the scalar simulator uses
@@ -123,13 +138,9 @@ def _body_matrices(scenario: Scenario, a: np.ndarray, d: np.ndarray, dt_ns: int)
       only because the rate is stored next to the state it comes from);
     - W2 (nq+3, B): Theta(j) - Theta(j-1).
     """
-    B = a.size
+    B = len(rockets)
     Wb = W2 = None
-    for b in range(B):
-        try:
-            rocket = scenario.rocket.varied(float(a[b]), float(d[b]))
-        except ParameterError as exc:
-            raise ParameterError(f"run {b} of the batch: {exc}") from None
+    for b, rocket in enumerate(rockets):
         P, g0, g1, C, D = LinearBody(rocket).step_matrices(dt_ns)
         nq = P.shape[0] - 1
         if (np.max(np.abs(P[:nq, nq])) > 1e-12 or abs(P[nq, nq] - 1.0) > 1e-12
@@ -197,6 +208,38 @@ def _lift_sensor(Ps, Gs0, Gs1, Cs, Ds, P: int):
     return np.vstack([X, Y])
 
 
+def _actuator_lifts(actuators: Sequence[ActuatorParams], P: int, dt_ns: int, Ts_ns: int):
+    """Lifted actuator matrices per ring slot: ``(lifts, na, R, shared)``.
+
+    One actuator for every run (``shared``): per slot (D (P+1, na+R), X (na, na+R)) as
+    before; one per run: per slot (D (P+1, na+R, B), X (na, na+R, B)), every run's own
+    delay staircase in a common ring of R = max offset + 1 past commands.
+    """
+    if len(actuators) == 1:
+        act = Actuator(actuators[0])
+        Pa, Ga0, Ga1, Ca, Da = act.step_matrices(dt_ns)
+        offs = _delay_offsets(P, dt_ns, Ts_ns, act.delay.delay_ns)
+        R = max(offs) + 1
+        return [_lift_actuator(Pa, Ga0, Ga1, Ca, Da, offs, R, slot) for slot in range(R)], \
+            Pa.shape[0], R, True
+    blocks = []
+    for b, p in enumerate(actuators):
+        act = Actuator(p)
+        mats = act.step_matrices(dt_ns)
+        if b and mats[0].shape != blocks[0][0][0].shape:
+            raise ParameterError(f"run {b} of the batch: its actuator has {mats[0].shape[0]} states, "
+                                 f"run 0's {blocks[0][0][0].shape[0]} (per-run actuators must have "
+                                 "the same order: tau_lead_s / tau_lag_s both zero or both not)")
+        blocks.append((mats, _delay_offsets(P, dt_ns, Ts_ns, act.delay.delay_ns)))
+    na = blocks[0][0][0].shape[0]
+    R = max(max(offs) for _m, offs in blocks) + 1
+    lifts = []
+    for slot in range(R):
+        per = [_lift_actuator(*mats, offs, R, slot) for mats, offs in blocks]
+        lifts.append((np.stack([D for D, _X in per], axis=-1), np.stack([X for _D, X in per], axis=-1)))
+    return lifts, na, R, False
+
+
 class _Progress:
     def __init__(self, progress, n: int):
         self.cb = progress
@@ -229,17 +272,58 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     ``progress(ticks_done, ticks_total)`` called about 20 times. ``fields``: which
     SimResult fields to keep; ``dtype``: their storage type (float64 or float32).
     """
-    t_start = time.perf_counter()
-    sc, loop, timing = scenario, scenario.loop, scenario.timing
-    if loop.body != "linear":
-        raise ParameterError(f"LoopParams.body = {loop.body!r}: the batch simulator runs the "
-                             "linear body only (per-run coefficients of eq. (9)-(10)); "
-                             "use sim.closed_loop.simulate per run for the nonlinear body")
     a = _factors("CLalpha_factors", CLalpha_factors)
     d = _factors("CLdelta_factors", CLdelta_factors)
     if a.size != d.size:
         raise ParameterError(f"CLalpha_factors / CLdelta_factors: expected the same length "
                              f"(got {a.size} and {d.size})")
+    _check_body(scenario)
+    return simulate_plants(scenario, _varied_rockets(scenario, a, d), None, duration_s=duration_s,
+                           progress=progress, fields=fields, dtype=dtype)
+
+
+def _check_body(sc: Scenario) -> None:
+    if sc.loop.body != "linear":
+        raise ParameterError(f"LoopParams.body = {sc.loop.body!r}: the batch simulator runs the "
+                             "linear body only (per-run coefficients of eq. (9)-(10)); "
+                             "use sim.closed_loop.simulate per run for the nonlinear body")
+
+
+def simulate_plants(scenario: Scenario, rockets: Sequence[RocketParams],
+                    actuators: Sequence[ActuatorParams] | None = None, duration_s: float | None = None,
+                    progress: Callable[[int, int], None] | bool | None = None,
+                    fields: Sequence[str] = FIELDS, dtype=np.float64) -> BatchResult:
+    """Run B = len(rockets) closed loops at once (linear body only), any plant per run.
+
+    Run b is ``sim.closed_loop.simulate(scenario.with_(rocket=rockets[b],
+    actuator=actuators[b]))`` (``actuators`` None: the scenario's for every run); the
+    controller is the scenario's, designed once on its design rocket, so a run's
+    actuator delay beyond the controller's model delay is a loop delay it does not know
+    of. The other arguments are those of ``simulate_batch``.
+    """
+    t_start = time.perf_counter()
+    sc, timing = scenario, scenario.timing
+    _check_body(sc)
+    rockets = list(rockets)
+    if not rockets:
+        raise ParameterError("rockets: expected a non-empty sequence (one per run)")
+    if actuators is not None:
+        actuators = list(actuators)
+        if len(actuators) != len(rockets):
+            raise ParameterError(f"actuators: expected one per run ({len(rockets)}), got {len(actuators)}")
+        if all(p == actuators[0] for p in actuators):
+            actuators = [actuators[0]]
+    acts = actuators or [sc.actuator]
+    for b, p in enumerate(acts):
+        try:
+            check_delay_grid(p.delay_s, timing.dt_s)
+        except ParameterError as exc:
+            raise ParameterError(f"run {b} of the batch: {exc}") from None
+        if p.limit_rad != acts[0].limit_rad:
+            raise ParameterError(f"run {b} of the batch: limit_rad = {p.limit_rad!r}, run 0's "
+                                 f"{acts[0].limit_rad!r} (the controller has one fin limit)")
+    a = np.array([r.CLalpha_factor for r in rockets])
+    d = np.array([r.CLdelta_factor for r in rockets])
     fields = tuple(fields)
     unknown = sorted(set(fields) - set(FIELDS))
     if unknown:
@@ -252,12 +336,11 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     if not duration_s > 0:
         raise ParameterError(f"duration_s = {duration_s!r}: expected > 0")
     Ts_ns, dt_ns, P = timing.Ts_ns, timing.dt_ns, timing.steps_per_tick
-    check_delay_grid(sc.actuator.delay_s, timing.dt_s)
     n = int(round(duration_s * 1e9 / Ts_ns)) + 1
     B = a.size
 
     # ---- controller, designed once on the nominal (or design) model: its linear form --
-    law = sc.law()
+    law = sc.with_(actuator=acts[0]).law()
     limit = float(law.limit_rad)
     form = law.form
     L, dv, M, N, E = form.L, form.d, form.M, form.N, form.E
@@ -265,19 +348,14 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     NB = np.repeat(N[:, None], B, axis=1)
     E_used = bool(np.any(E))
 
-    # ---- plant: shared actuator and sensor lifted over a tick, per-run body ----------
-    act = Actuator(sc.actuator)
-    Pa, Ga0, Ga1, Ca, Da = act.step_matrices(dt_ns)
-    na = Pa.shape[0]
-    offs = _delay_offsets(P, dt_ns, Ts_ns, act.delay.delay_ns)
-    R = max(offs) + 1
-    A_lift = [_lift_actuator(Pa, Ga0, Ga1, Ca, Da, offs, R, slot) for slot in range(R)]
+    # ---- plant: actuator(s) and shared sensor lifted over a tick, per-run body -------
+    A_lift, na, R, act_shared = _actuator_lifts(acts, P, dt_ns, Ts_ns)
     sens = RateSensor(sc.sensor)
     Ps, Gs0, Gs1, Cs, Ds = sens.step_matrices(dt_ns)
     ns = Ps.shape[0]
     S_lift = _lift_sensor(Ps, Gs0, Gs1, Cs, Ds, P)
     S_x, S_r = S_lift[:, :ns].copy(), S_lift[:, ns:].copy()
-    Wb, W2 = _body_matrices(sc, a, d, dt_ns)
+    Wb, W2 = _body_matrices(rockets, dt_ns)
     nq = Wb.shape[0] - 1
 
     ref = Reference(sc.reference)
@@ -330,8 +408,12 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
                 out[f][:, k - c:k + 1] = buf[i, :c + 1].T
         # 5: physics from t_k to t_{k+1}: actuator, body step by step, sensor
         D_lift, X_lift = A_lift[slot]
-        np.matmul(D_lift, q, out=T[:, 0])                   # deflections at t_k + j dt
-        q[:na] = X_lift @ q
+        if act_shared:
+            np.matmul(D_lift, q, out=T[:, 0])               # deflections at t_k + j dt
+            q[:na] = X_lift @ q
+        else:
+            np.einsum("ijb,jb->ib", D_lift, q, out=T[:, 0])
+            q[:na] = np.einsum("ijb,jb->ib", X_lift, q)
         for j in range(1, P + 1):                            # body, FOH in the deflection
             np.einsum("ijb,jb->ib", Wb, win[j - 1], out=T[j, 1:])
         pitch = pitch + np.einsum("ib,jib->b", W2, win)    # pitch integrator over the tick
@@ -348,5 +430,5 @@ def simulate_batch(scenario: Scenario, CLalpha_factors: Sequence[float],
     if "ref_rad" in fields:
         res["ref_rad"] = np.broadcast_to(w_k.astype(dtype), (B, n))
     return BatchResult(t_s=t_s, **res, Ts_s=timing.Ts_s, limit_rad=limit, CLalpha_factors=a,
-                       CLdelta_factors=d, controller=loop.controller,
+                       CLdelta_factors=d, controller=sc.loop.controller,
                        wall_s=time.perf_counter() - t_start, setup_s=setup_s)
