@@ -236,3 +236,109 @@ def loop_margins(sc, kind: str, CLalpha_factor: float = 1.0, CLdelta_factor: flo
                  Ts_s: float | None = None) -> dict:
     """``margins`` of ``scenario_loop``: the one call the reports use."""
     return margins(scenario_loop(sc, kind, CLalpha_factor, CLdelta_factor, Ts_s))
+
+
+# --------------------------------------------------------------------------------------
+# The same margins from numpy alone (Monte Carlo and tuning: about 100x faster)
+# --------------------------------------------------------------------------------------
+def frequency_response(A, B, C, D, Ts_s: float, omega_rad_s) -> np.ndarray:
+    """SISO L(e^{j w Ts}) = C (zI - A)^-1 B + D at the frequencies ``omega_rad_s``."""
+    A, B, C = np.asarray(A, float), np.asarray(B, float), np.asarray(C, float)
+    z = np.exp(1j * np.asarray(omega_rad_s, float) * Ts_s)
+    n = A.shape[0]
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B[:, :1], (z.size, n, 1)))
+    return (C[:1] @ X)[:, 0, 0] + float(np.asarray(D).ravel()[0])
+
+
+def _crossings(f, omega: np.ndarray, L_grid: np.ndarray, resp_of, refine):
+    """Frequencies where the real function f(L) changes sign between grid points, each
+    placed by linear interpolation in log w and refined by secant steps on L itself."""
+    v = f(L_grid)
+    idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)
+    if not idx.size:
+        return np.zeros(0)
+    lw = np.log(omega)
+    t = v[idx] / (v[idx] - v[idx + 1])
+    w = np.exp(lw[idx] + t * (lw[idx + 1] - lw[idx]))
+    for _ in range(refine):
+        fv = f(resp_of(w))
+        lo_in = np.sign(fv) == np.sign(v[idx])
+        a = np.where(lo_in, np.log(w), lw[idx])
+        b = np.where(lo_in, lw[idx + 1], np.log(w))
+        fa = np.where(lo_in, fv, v[idx])
+        fb = np.where(lo_in, v[idx + 1], fv)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(fa != fb, fa / (fa - fb), 0.5)
+        w = np.exp(a + t * (b - a))
+    return w
+
+
+FAST_GRID_POINTS = 600
+
+
+def fast_margins(L: ct.StateSpace, omega_rad_s: np.ndarray | None = None, stable: bool | None = None,
+                 refine: int = 2) -> dict:
+    """``margins`` computed with numpy only (same keys, same conventions).
+
+    The response of L is evaluated on the grid by one batched linear solve; gain and
+    phase crossings are found where |L| - 1 and Im L change sign between grid points
+    (phase crossings with Re L <= 0, as ``control.stability_margins``), placed by
+    interpolation in log w and refined by secant steps on L itself (so a grid of
+    ``FAST_GRID_POINTS`` does); the smallest |1 + L| is refined around the grid's minimum;
+    the Nyquist frequency is checked directly; closed-loop stability is from the
+    eigenvalues of the loop (or ``stable`` when the caller knows it).
+    ``test/test_tune.py`` checks it against ``margins``.
+    """
+    import scipy.optimize
+
+    Ts = float(L.dt)
+    omega = (frequency_grid(Ts, FAST_GRID_POINTS) if omega_rad_s is None
+             else np.asarray(omega_rad_s, float))
+    A, B, C, D = (np.asarray(x, float) for x in (L.A, L.B, L.C, L.D))
+
+    def resp(w):
+        return frequency_response(A, B, C, D, Ts, w)
+
+    Lw = resp(omega)
+    wc = _crossings(lambda r: np.abs(r) - 1.0, omega, Lw, resp, refine)
+    w180 = _crossings(np.imag, omega, Lw, resp, refine)
+    r180 = resp(w180) if w180.size else np.zeros(0, complex)
+    keep = np.real(r180) <= 0.0
+    w180, r180 = w180[keep], r180[keep]
+    with np.errstate(divide="ignore"):
+        gm = 1.0 / np.abs(r180)
+    nyq = complex(resp(np.array([np.pi / Ts]))[0])
+    if nyq.real < 0.0:
+        gm = np.append(gm, 1.0 / abs(nyq))
+    pm = np.remainder(np.angle(resp(wc), deg=True), 360.0) - 180.0 if wc.size else np.zeros(0)
+    if stable is None:
+        A_cl = A - B @ np.linalg.solve(np.eye(1) + D, C)       # unity negative feedback around L
+        stable = bool(np.max(np.abs(np.linalg.eigvals(A_cl))) < 1.0)
+    upper, lower = gm[gm > 1.0], gm[gm < 1.0]
+    g_low = float(np.max(lower)) if lower.size else 0.0
+    if stable:
+        g_up = float(np.min(upper)) if upper.size else math.inf
+    else:
+        g_up, g_low = (g_low if lower.size else math.nan), math.nan
+    g_db = 20 * math.log10(g_up) if (g_up > 0 and math.isfinite(g_up)) else g_up
+    if pm.size:
+        i = int(np.argmin(np.abs(pm)))
+        pm_min, w_pm = float(pm[i]), float(wc[i])
+        dm = float(np.min(np.remainder(np.radians(pm), 2 * np.pi) / wc)) if stable else 0.0
+    else:
+        pm_min, w_pm, dm = math.inf, math.nan, math.inf if stable else 0.0
+    n_unstable = int(np.sum(np.abs(np.linalg.eigvals(A)) > 1.0 + 1e-9))
+    dist = np.abs(1.0 + Lw)
+    i = int(np.argmin(dist))
+    lo, hi = np.log(omega[max(i - 1, 0)]), np.log(omega[min(i + 1, omega.size - 1)])
+    sm = float(dist[i])
+    if hi > lo:
+        best = scipy.optimize.minimize_scalar(lambda lw: abs(1.0 + resp(np.array([np.exp(lw)]))[0]),
+                                              bounds=(lo, hi), method="bounded",
+                                              options=dict(xatol=1e-6))
+        sm = min(sm, float(best.fun))
+    return dict(gain_margin=g_up, gain_margin_db=g_db, lower_gain_margin=g_low,
+                phase_margin_deg=pm_min, w_gain_crossover_rad_s=w_pm, delay_margin_s=dm,
+                stability_margin=sm, closed_loop_stable=bool(stable),
+                open_loop_unstable_poles=n_unstable)
