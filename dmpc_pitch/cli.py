@@ -15,6 +15,7 @@ VERBS = {
     "demo": ("dmpc_pitch.demo", "main job: closed-loop run on the simulator, recorded, analysed"),
     "simulate": ("dmpc_pitch.simulate", "offline closed-loop run (no ROS)"),
     "reproduce": ("dmpc_pitch.repro.run", "reproduce the paper: docs/paper_reproduction.md + figures"),
+    "tune": ("dmpc_pitch.tune.cli", "robust tuning of both controllers over an uncertainty set (Dask)"),
     "bench": ("dmpc_pitch.bench_cli", "benchmarks (core, graph, analysis): figures and ratios"),
     "run": ("dmpc_pitch.launcher", "start the node graph (each node its own process)"),
     "analyze": ("dmpc_pitch.analysis.report", "analyse MCAP recordings into a report"),

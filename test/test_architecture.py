@@ -18,6 +18,7 @@ ALLOWED = {
     "nodes": {"core", "config", "timing"},
     "bag": {"core", "config", "timing", "analysis", "nodes"},
     "repro": {"core", "config", "sim", "analysis"},
+    "tune": {"core", "config", "sim", "analysis", "repro"},
 }
 TOOLS = {"bench", "<top>"}          # cli.py, launcher.py, demo.py, bench_cli.py, bench/: anything
 ROS = ("rclpy", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs", "rcl_interfaces",

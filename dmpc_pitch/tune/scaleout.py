@@ -1,0 +1,106 @@
+"""Scale-out: the units of work of a search or a Monte Carlo run here or on Dask.
+
+A pool maps ``fn(shared, item)`` over items and returns the results in order:
+
+- ``InProcess``: one after the other in this process;
+- ``DaskPool``: on a Dask cluster, either an embedded ``distributed.LocalCluster`` (worker
+  processes on 127.0.0.1, one thread each, started and stopped here) or an existing
+  scheduler (``tcp://host:port``; its workers need this package installed). ``shared``
+  is sent to the workers once per map (``Client.scatter``), each item is one task.
+
+The work is split the same way whatever runs it (fixed-size chunks of runs, one design
+per search task), and each task is a pure function of its inputs, so the same seed gives
+the same results in process and on any cluster, to the bit (``test/test_tune_dask.py``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+
+
+class InProcess:
+    """Runs every task in this process, in order."""
+
+    workers = 1
+    description = "in process"
+
+    def map(self, fn: Callable, items: Sequence, shared=None) -> list:
+        return [fn(shared, x) for x in items]
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class DaskPool:
+    """Tasks on a Dask cluster (module doc); a context manager that stops what it started."""
+
+    def __init__(self, scheduler: str | None = None, workers: int = 2, silence_logs: bool = True):
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        if scheduler:
+            self.client = Client(scheduler, timeout="20s")
+            self.description = f"Dask scheduler {scheduler}"
+        else:
+            # one BLAS thread per worker process (the matrices are tiny; see dmpc_pitch/__init__)
+            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+                os.environ.setdefault(var, "1")
+            self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                        host="127.0.0.1", dashboard_address=None,
+                                        silence_logs=logging.ERROR if silence_logs else logging.INFO)
+            self.client = Client(self.cluster)
+            self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
+        self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+
+    def map(self, fn: Callable, items: Sequence, shared=None) -> list:
+        items = list(items)
+        if not items:
+            return []
+        shared_f = self.client.scatter(shared, broadcast=True) if shared is not None else None
+        futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
+        try:
+            return self.client.gather(futures)
+        except BaseException:
+            self.client.cancel(futures)
+            raise
+
+    def warm_up(self) -> None:
+        """Import the package on every worker (the first task's import is not work)."""
+        self.client.run(_import_package)
+
+    def close(self) -> None:
+        try:
+            self.client.close()
+        finally:
+            if self.cluster is not None:
+                self.cluster.close()
+                self.cluster = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _import_package() -> bool:
+    import dmpc_pitch.tune.evaluate  # noqa: F401
+
+    return True
+
+
+def open_pool(scheduler: str | None = None, workers: int | None = None, in_process: bool = False):
+    """The pool of the options: in process, an existing scheduler, or a local cluster
+    (default: as many workers as cores)."""
+    if in_process:
+        return InProcess()
+    return DaskPool(scheduler, workers or os.cpu_count() or 1)
