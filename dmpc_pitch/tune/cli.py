@@ -90,7 +90,9 @@ def params_of(args, cls):
         v = getattr(args, f.name, None)
         if v is None:
             continue
-        vals[f.name] = (v == "true") if isinstance(f.default, bool) else tuple(v) if isinstance(v, list) else v
+        if isinstance(f.default, bool):
+            v = v == "true"
+        vals[f.name] = tuple(v) if isinstance(v, list) else v
     return cls.from_dict(vals)
 
 
@@ -252,7 +254,8 @@ def _write(args, files, results, unc, req, sp, out, report_path, pool, wall_s, s
                 f"{_num(s.worst_settling_s)} s, overshoot {_num(s.worst_overshoot_pct)} %, min gain "
                 f"margin {_num(s.min_gain_margin)}, phase {_num(s.min_phase_margin_deg)} deg, delay "
                 f"{_num(s.min_delay_margin_s)} s.",
-                "Use: dmpc-pitch run --config <this>; ros2 run dmpc_pitch <node> --ros-args --params-file <this>"]
+                "Use: dmpc-pitch run --config <this>; "
+                "ros2 run dmpc_pitch <node> --ros-args --params-file <this>"]
         path = write_tuned(out / f"{k}_tuned.yaml", files[k], k, e.params, head)
         progress(f"wrote {path}")
     data = {k: dict(paper=r["paper"].as_dict(),

@@ -93,7 +93,8 @@ class SearchParams(Params):
                      "Kp", "Kr", "omega_f_rad_s", "zeta_f"):
             r = getattr(self, name)
             if len(r) != 2 or not r[0] < r[1]:
-                raise ParameterError(f"SearchParams.{name} = {list(r)!r}: expected [low, high] with low < high")
+                raise ParameterError(f"SearchParams.{name} = {list(r)!r}: expected [low, high] "
+                                     "with low < high")
 
 
 # --------------------------------------------------------------------------------------
@@ -146,8 +147,9 @@ def space_of(kind: str, p: SearchParams, Ts_s: float) -> Space:
         tf_lo = math.log10(p.model_error_filter_s[0]) if p.model_error_filter_s[0] > 0 \
             else math.log10(Ts_s) - 0.5
         return Space("dmpc", ("log10 Tr", "H", "design CLalpha factor", "design CLdelta factor", "log10 Tf"),
-                     ((math.log10(p.Tr_s[0]), math.log10(p.Tr_s[1])), tuple(p.H), tuple(p.design_CLalpha_factor),
-                      tuple(p.design_CLdelta_factor), (tf_lo, math.log10(tf_hi))),
+                     ((math.log10(p.Tr_s[0]), math.log10(p.Tr_s[1])), tuple(p.H),
+                      tuple(p.design_CLalpha_factor), tuple(p.design_CLdelta_factor),
+                      (tf_lo, math.log10(tf_hi))),
                      (False, True, False, False, False), Ts_s)
     return Space("compensator", ("Kp", "Kr", "log10 wf", "zf"),
                  (tuple(p.Kp), tuple(p.Kr), (math.log10(p.omega_f_rad_s[0]), math.log10(p.omega_f_rad_s[1])),
@@ -172,7 +174,8 @@ def base_params(base: Scenario, kind: str) -> dict:
     if kind == "dmpc":
         m = base.nominal_design_rocket()
         return dict(Tr_s=base.dmpc.Tr_s, H=base.dmpc.H, design_CLalpha_factor=m.CLalpha_factor,
-                    design_CLdelta_factor=m.CLdelta_factor, model_error_filter_s=base.dmpc.model_error_filter_s)
+                    design_CLdelta_factor=m.CLdelta_factor,
+                    model_error_filter_s=base.dmpc.model_error_filter_s)
     c = base.compensator
     return dict(Kp=c.Kp, Kr=c.Kr, omega_f_rad_s=c.omega_f_rad_s, zeta_f=c.zeta_f)
 
@@ -262,10 +265,6 @@ class History:
             if len(out) == n:
                 break
         return out
-
-
-class _Stop(Exception):
-    pass
 
 
 def search_round(pool, problem: Problem, space: Space, sp: SearchParams, history: History,
