@@ -22,6 +22,7 @@ SUITES = {
     "graph": ("dmpc_pitch.bench.graph_bench", "the ROS node graph: lockstep rate, latency"),
     "analysis": ("dmpc_pitch.bench.analysis_bench", "MCAP reading and analysis throughput"),
     "soak": ("dmpc_pitch.bench.soak_bench", "hours of lockstep and minutes of real time: memory, misses"),
+    "tune": ("dmpc_pitch.bench.tune_bench", "tuning Monte Carlo: in process against 2 Dask workers"),
 }
 
 

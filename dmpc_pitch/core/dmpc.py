@@ -141,8 +141,9 @@ def dmpc_gains(Am1, Bm1, Cm1, K: float, Ts: float, H: int, ar: float):
     g0 = float(Cm1 @ Km + H * K * Ts)                          # g0 (law after eq. (18))
     scale = float(np.linalg.norm(Cm1) * np.linalg.norm(Bm1) + abs(K) * Ts) * H
     if not np.isfinite(g0) or abs(g0) <= 1e-12 * max(scale, 1e-300):
-        raise DMPCDesignError(f"g0 = {g0:.3g} is zero: H = {H} is below the relative order "
-                              "of the model (the law of eq. (20) needs H >= relative order)")
+        raise DMPCDesignError(f"g0 = {g0:.3g} is zero: the model's step response at H Ts is zero "
+                              f"(H = {H} is below the relative order of the model, or a non-minimum-"
+                              "phase model crosses zero there; the law of eq. (20) divides by g0)")
     Kd = (1.0 - ar ** H) / g0                                  # eq. (20)
     Kxm1 = Cm1 @ (I - AH) / g0                                 # eq. (20)
     return g0, float(Kd), np.asarray(Kxm1)

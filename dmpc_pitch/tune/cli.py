@@ -140,20 +140,20 @@ def check_inputs(base, kinds, unc, req, sp) -> None:
                              "of a step (reference kind: step)")
     plants(sample_set(unc, samples=min(unc.samples, 64)), base.rocket, base.actuator, base.timing.dt_s)
     if "dmpc" in kinds:
+        import itertools
+
         from .search import space_of
 
-        space = space_of("dmpc", sp, base.Ts_s)
+        space = space_of("dmpc", sp, base.Ts_s, base)
         lo, hi = np.array(space.bounds).T
-        for a in sp.design_CLalpha_factor:
-            for d in sp.design_CLdelta_factor:
-                for H in sp.H:
-                    x = np.clip([lo[0], H, a, d, lo[4]], lo, hi)
-                    p = space.params(x)
-                    try:
-                        design_scenario(base, "dmpc", p).law()
-                    except (DMPCDesignError, DecompositionError, ParameterError) as exc:
-                        raise ParameterError(f"DMPC design model at CLalpha x{a:g}, CLdelta x{d:g}, H = "
-                                             f"{int(H)}: {exc}") from None
+        for a, d, rf, uf, H in itertools.product(sp.design_CLalpha_factor, sp.design_CLdelta_factor,
+                                                 sp.design_rho_factor, sp.design_u_factor, sp.H):
+            p = space.params(np.clip([lo[0], H, a, d, rf, uf, lo[6]], lo, hi))
+            try:
+                design_scenario(base, "dmpc", p).law()
+            except (DMPCDesignError, DecompositionError, ParameterError) as exc:
+                raise ParameterError(f"DMPC design model at CLalpha x{a:g}, CLdelta x{d:g}, rho x{rf:g}, "
+                                     f"airspeed x{uf:g}, H = {int(H)}: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------

@@ -153,10 +153,11 @@ class Evaluation:
     feasible: bool
     violations: dict
     stage: str = "search"
+    round: int = 1           # search round (search-set scores compare within a round only)
 
     def as_dict(self) -> dict:
         return dict(kind=self.kind, params=self.params, summary=self.summary.as_dict(), score=self.score,
-                    feasible=self.feasible, violations=self.violations, stage=self.stage)
+                    feasible=self.feasible, violations=self.violations, stage=self.stage, round=self.round)
 
 
 def evaluate_table(problem: Problem, params: dict, table: dict, stage: str = "search") -> Evaluation:

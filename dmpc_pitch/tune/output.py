@@ -23,7 +23,9 @@ def controller_values(kind: str, params: dict) -> dict:
         return {"Tr_s": float(params["Tr_s"]), "H": int(params["H"]),
                 "model_error_filter_s": float(params["model_error_filter_s"]),
                 "model.CLalpha_factor": float(params["design_CLalpha_factor"]),
-                "model.CLdelta_factor": float(params["design_CLdelta_factor"])}
+                "model.CLdelta_factor": float(params["design_CLdelta_factor"]),
+                "model.rho_kg_m3": float(params["design_rho_kg_m3"]),
+                "model.u_m_s": float(params["design_u_m_s"])}
     return {k: float(params[k]) for k in ("Kp", "Kr", "omega_f_rad_s", "zeta_f")}
 
 

@@ -48,7 +48,9 @@ def pareto(points: list[tuple[float, float]]) -> list[int]:
 
 
 def _front_data(history):
-    evs = [e for e in history.evaluations if e.stage == "search" and math.isfinite(e.summary.worst_settling_s)
+    last = max((e.round for e in history.evaluations), default=1)
+    evs = [e for e in history.evaluations if e.stage == "search" and e.round == last
+           and math.isfinite(e.summary.worst_settling_s)
            and math.isfinite(e.summary.min_stability_margin)]
     pts = [(e.summary.worst_settling_s, e.summary.min_stability_margin) for e in evs]
     return evs, pts, pareto(pts)
@@ -153,7 +155,8 @@ def _params_text(k: str, p: dict) -> str:
         tf = p["model_error_filter_s"]
         return (f"Tr = {p['Tr_s']:.4g} s, H = {p['H']}, "
                 f"designed on CLalpha x{p['design_CLalpha_factor']:.4g}, "
-                f"CLdelta x{p['design_CLdelta_factor']:.4g}, model-error filter "
+                f"CLdelta x{p['design_CLdelta_factor']:.4g}, rho {p['design_rho_kg_m3']:.4g} kg/m^3, "
+                f"airspeed {p['design_u_m_s']:.4g} m/s, model-error filter "
                 + (f"Tf = {tf:.4g} s" if tf > 0 else "off"))
     return (f"Kp = {p['Kp']:.4g}, Kr = {p['Kr']:.4g}, wf = {p['omega_f_rad_s']:.4g} rad/s, "
             f"zf = {p['zeta_f']:.4g}")

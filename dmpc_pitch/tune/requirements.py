@@ -9,8 +9,10 @@ and the corners, or every point): gain, phase and delay margin of the linearized
 for a gain change by a factor g either way (upper margin >= g and lower margin <= 1/g).
 
 Score of a design (smaller is better): the objective if every requirement holds; else
-``INFEASIBLE`` + 100 x the sum of the relative violations (so the search is drawn
-towards the feasible region first, then along the objective).
+``INFEASIBLE`` + 100 x the sum over the requirements not met of v / (1 + v), v the
+relative violation (each requirement counts at most 1, so one far-off bound does not drown
+the others), plus the objective: the search is drawn towards the feasible region first,
+then along the objective.
 """
 
 from __future__ import annotations
@@ -109,7 +111,7 @@ def score(s: Summary, r: RequirementParams) -> tuple[float, bool, dict[str, floa
     v = violations(s, r)
     obj = s.objective(r.objective)
     obj = obj if math.isfinite(obj) else s.duration_s
-    bad = sum(v.values())
+    bad = sum(x / (1.0 + x) for x in v.values())        # each requirement counts at most 1
     if bad > 0.0:
         return INFEASIBLE + 100.0 * bad + min(obj, INFEASIBLE / 10), False, v
     return obj, True, v

@@ -4,10 +4,12 @@ verification on the whole uncertainty set.
 Design spaces (``SearchParams``; the compensator's discretization and the DMPC's model
 delay and readings stay those of the user's files):
 
-- DMPC: x = [log10 Tr, H, design CLalpha factor, design CLdelta factor, log10 Tf]: the
-  reference-model time, the coincidence horizon (an integer), the rocket the DMPC is
-  designed on (the files' model with these factors; the design need not be the nominal
-  model) and the model-error filter's time constant (below log10 Ts the filter is off);
+- DMPC: x = [log10 Tr, H, design CLalpha factor, design CLdelta factor, design rho
+  factor, design airspeed factor, log10 Tf]: the reference-model time, the coincidence
+  horizon (an integer), the rocket the DMPC is designed on (the files' model with these
+  factors: the design need not be the nominal model; density and airspeed move its
+  short-period damping, which the internal model keeps as a closed-loop pole, docs/tuning.md)
+  and the model-error filter's time constant (below log10 Ts the filter is off);
 - compensator: x = [Kp, Kr, log10 wf, zf] of eq. (23)-(24).
 
 Procedure (``tune``), per controller:
@@ -64,6 +66,10 @@ class SearchParams(Params):
                                         "the DMPC is designed on", lo=0.01, hi=10.0)
     design_CLdelta_factor: tuple = _rng((0.4, 1.6), "1", "range of the CLdelta factor of that model",
                                         lo=0.01, hi=10.0)
+    design_rho_factor: tuple = _rng((0.5, 1.6), "1", "range of the factor on the air density of that "
+                                    "model", lo=0.01, hi=10.0)
+    design_u_factor: tuple = _rng((0.5, 2.0), "1", "range of the factor on the airspeed of that model",
+                                  lo=0.01, hi=10.0)
     model_error_filter_s: tuple = _rng((0.0, 5.0), "s", "range of the model-error filter's time "
                                        "constant Tf (the search may also turn it off)", lo=0.0, hi=100.0)
     Kp: tuple = _rng((-8.0, -0.2), "rad/rad", "range of the compensator's Kp")
@@ -89,7 +95,8 @@ class SearchParams(Params):
                            "so results do not depend on where the chunks run", lo=1, hi=100000)
 
     def _check_relations(self) -> None:
-        for name in ("Tr_s", "H", "design_CLalpha_factor", "design_CLdelta_factor", "model_error_filter_s",
+        for name in ("Tr_s", "H", "design_CLalpha_factor", "design_CLdelta_factor", "design_rho_factor",
+                     "design_u_factor", "model_error_filter_s",
                      "Kp", "Kr", "omega_f_rad_s", "zeta_f"):
             r = getattr(self, name)
             if len(r) != 2 or not r[0] < r[1]:
@@ -116,16 +123,19 @@ class Space:
     bounds: tuple[tuple[float, float], ...]
     integrality: tuple[bool, ...]
     Ts_s: float
+    model_rho_kg_m3: float = 1.225      # the files' design model (the factors multiply these)
+    model_u_m_s: float = 75.0
 
     def params(self, x) -> dict:
         """The design's parameters (YAML names and values) of the vector x, each rounded to
         ``DIGITS`` significant digits (the values evaluated are the values written)."""
         x = [float(v) for v in x]
         if self.kind == "dmpc":
-            log_tr, H, a, d, log_tf = x
+            log_tr, H, a, d, rf, uf, log_tf = x
             Tf = 10.0 ** log_tf if log_tf >= math.log10(self.Ts_s) else 0.0
             return dict(Tr_s=_sig(10.0 ** log_tr), H=int(round(H)), design_CLalpha_factor=_sig(a),
-                        design_CLdelta_factor=_sig(d), model_error_filter_s=_sig(Tf))
+                        design_CLdelta_factor=_sig(d), design_rho_kg_m3=_sig(self.model_rho_kg_m3 * rf),
+                        design_u_m_s=_sig(self.model_u_m_s * uf), model_error_filter_s=_sig(Tf))
         Kp, Kr, log_wf, zf = x
         return dict(Kp=_sig(Kp), Kr=_sig(Kr), omega_f_rad_s=_sig(10.0 ** log_wf), zeta_f=_sig(zf))
 
@@ -134,23 +144,29 @@ class Space:
         if self.kind == "dmpc":
             tf = params["model_error_filter_s"]
             x = [math.log10(params["Tr_s"]), params["H"], params["design_CLalpha_factor"],
-                 params["design_CLdelta_factor"], math.log10(tf) if tf > 0 else self.bounds[4][0]]
+                 params["design_CLdelta_factor"], params["design_rho_kg_m3"] / self.model_rho_kg_m3,
+                 params["design_u_m_s"] / self.model_u_m_s, math.log10(tf) if tf > 0 else self.bounds[6][0]]
         else:
             x = [params["Kp"], params["Kr"], math.log10(params["omega_f_rad_s"]), params["zeta_f"]]
         lo, hi = np.array(self.bounds).T
         return np.clip(np.array(x, float), lo, hi)
 
 
-def space_of(kind: str, p: SearchParams, Ts_s: float) -> Space:
+def space_of(kind: str, p: SearchParams, Ts_s: float, base: Scenario | None = None) -> Space:
+    """The design space of ``kind``; the DMPC's density and airspeed factors multiply the
+    design model of ``base`` (default: the paper's rocket)."""
     if kind == "dmpc":
+        model = (base or Scenario()).nominal_design_rocket()
         tf_hi = max(p.model_error_filter_s[1], 2 * Ts_s)
         tf_lo = math.log10(p.model_error_filter_s[0]) if p.model_error_filter_s[0] > 0 \
             else math.log10(Ts_s) - 0.5
-        return Space("dmpc", ("log10 Tr", "H", "design CLalpha factor", "design CLdelta factor", "log10 Tf"),
+        return Space("dmpc", ("log10 Tr", "H", "design CLalpha factor", "design CLdelta factor",
+                              "design rho factor", "design airspeed factor", "log10 Tf"),
                      ((math.log10(p.Tr_s[0]), math.log10(p.Tr_s[1])), tuple(p.H),
                       tuple(p.design_CLalpha_factor), tuple(p.design_CLdelta_factor),
-                      (tf_lo, math.log10(tf_hi))),
-                     (False, True, False, False, False), Ts_s)
+                      tuple(p.design_rho_factor), tuple(p.design_u_factor), (tf_lo, math.log10(tf_hi))),
+                     (False, True, False, False, False, False, False), Ts_s,
+                     model_rho_kg_m3=model.rho_kg_m3, model_u_m_s=model.u_m_s)
     return Space("compensator", ("Kp", "Kr", "log10 wf", "zf"),
                  (tuple(p.Kp), tuple(p.Kr), (math.log10(p.omega_f_rad_s[0]), math.log10(p.omega_f_rad_s[1])),
                   tuple(p.zeta_f)), (False,) * 4, Ts_s)
@@ -162,7 +178,8 @@ def design_scenario(base: Scenario, kind: str, params: dict) -> Scenario:
     if kind == "dmpc":
         model = base.nominal_design_rocket()
         model = model.replace(CLalpha_factor=params["design_CLalpha_factor"],
-                              CLdelta_factor=params["design_CLdelta_factor"])
+                              CLdelta_factor=params["design_CLdelta_factor"],
+                              rho_kg_m3=params["design_rho_kg_m3"], u_m_s=params["design_u_m_s"])
         return sc.with_(dmpc=base.dmpc.replace(Tr_s=params["Tr_s"], H=params["H"],
                                                model_error_filter_s=params["model_error_filter_s"]),
                         design_rocket=model, dmpc_design=None)
@@ -174,8 +191,8 @@ def base_params(base: Scenario, kind: str) -> dict:
     if kind == "dmpc":
         m = base.nominal_design_rocket()
         return dict(Tr_s=base.dmpc.Tr_s, H=base.dmpc.H, design_CLalpha_factor=m.CLalpha_factor,
-                    design_CLdelta_factor=m.CLdelta_factor,
-                    model_error_filter_s=base.dmpc.model_error_filter_s)
+                    design_CLdelta_factor=m.CLdelta_factor, design_rho_kg_m3=m.rho_kg_m3,
+                    design_u_m_s=m.u_m_s, model_error_filter_s=base.dmpc.model_error_filter_s)
     c = base.compensator
     return dict(Kp=c.Kp, Kr=c.Kr, omega_f_rad_s=c.omega_f_rad_s, zeta_f=c.zeta_f)
 
@@ -254,9 +271,11 @@ class History:
     rounds_done: int = 0
     wall_s: float = 0.0
 
-    def best(self, n: int = 1, feasible_only: bool = False) -> list[Evaluation]:
+    def best(self, n: int = 1, feasible_only: bool = False, rnd: int | None = None) -> list[Evaluation]:
+        """The ``n`` best distinct designs (of search round ``rnd``, default the last)."""
+        rnd = max((e.round for e in self.evaluations), default=1) if rnd is None else rnd
         seen, out = set(), []
-        for e in sorted(self.evaluations, key=lambda e: e.score):
+        for e in sorted((e for e in self.evaluations if e.round == rnd), key=lambda e: e.score):
             key = tuple(sorted((k, round(v, 6) if isinstance(v, float) else v) for k, v in e.params.items()))
             if key in seen or (feasible_only and not e.feasible):
                 continue
@@ -268,22 +287,26 @@ class History:
 
 
 def search_round(pool, problem: Problem, space: Space, sp: SearchParams, history: History,
-                 x0: np.ndarray | None, init, progress: Callable[[str], None], label: str):
+                 x0: np.ndarray | None, init, progress: Callable[[str], None], label: str, rnd: int = 1):
     """One differential-evolution run over ``problem``; returns the final population."""
     gen = [0]
+    mine: list[Evaluation] = []
 
     def workers(_func, xs):
         xs = [np.asarray(x, float) for x in xs]
         params = [space.params(x) for x in xs]
         evs = pool.map(_design_task, params, shared=problem)
+        for e in evs:
+            e.round = rnd
         history.evaluations.extend(evs)
+        mine.extend(evs)
         return [e.score for e in evs]
 
     def callback(intermediate_result):
         gen[0] += 1
-        best = min((e for e in history.evaluations), key=lambda e: e.score)
-        feas = sum(e.feasible for e in history.evaluations)
-        progress(f"{label}: generation {gen[0]}/{sp.maxiter}, {len(history.evaluations)} designs "
+        best = min(mine, key=lambda e: e.score)
+        feas = sum(e.feasible for e in mine)
+        progress(f"{label}: generation {gen[0]}/{sp.maxiter}, {len(mine)} designs "
                  f"evaluated ({feas} feasible on the search set), best score {best.score:.3f} "
                  f"({_short(best)})")
 
@@ -307,7 +330,7 @@ def tune_controller(pool, base: Scenario, kind: str, unc: UncertaintyParams, req
     ``history.interrupted`` set (what was found so far is kept)."""
     t0 = time.perf_counter()
     history = History()
-    space = space_of(kind, sp, base.Ts_s)
+    space = space_of(kind, sp, base.Ts_s, base)
     search_unc = unc.replace(seed=sp.search_seed)
     search_set = sample_set(search_unc, samples=sp.search_samples)
     full_set = full_set if full_set is not None else sample_set(unc)
@@ -321,11 +344,11 @@ def tune_controller(pool, base: Scenario, kind: str, unc: UncertaintyParams, req
             progress(f"{label}: search set of {len(search_set)} runs x {sp.search_duration_s:g} s, "
                      f"{len(space.bounds)} parameters, population {sp.popsize * len(space.bounds)}")
             pop = search_round(pool, problem, space, sp, history, x0 if rnd == 1 else None, init,
-                               progress, label)
+                               progress, label, rnd)
             history.rounds_done = rnd
             if pop is not None and len(pop) >= 5:
                 init = pop
-            tops = history.best(sp.verify_top)
+            tops = history.best(sp.verify_top, rnd=rnd)
             worst_runs = None
             for e in tops:
                 ev, table = verify(pool, full, e.params)

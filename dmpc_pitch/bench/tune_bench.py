@@ -1,0 +1,92 @@
+"""Tuning benchmark: Monte Carlo throughput in process against a local Dask cluster.
+
+The work is what ``dmpc-pitch tune`` verifies a design with: ``runs`` Monte Carlo runs of
+the +-40 % box (``tune.uncertainty``), ``duration_s`` each, with the metrics of every run
+and its linear stability (``tune.evaluate.run_chunk``), split into fixed chunks of
+``CHUNK`` runs. Timed, in the same process and run:
+
+- baseline: every chunk one after the other in this process (``tune.scaleout.InProcess``);
+- a local Dask cluster of 2 worker processes (one thread each, 127.0.0.1), the chunks as
+  tasks; the cluster's start-up is timed apart and the workers are warmed up (package
+  imported) before the timed map.
+
+Figures: runs per second of each, the speed-up and the parallel efficiency
+(speed-up / workers; aim >= 80 %), whether the two give the same numbers to the bit, and the
+projected wall time of 1 000 000 runs for 1 to 64 workers at the measured per-worker rate
+and efficiency (a projection: a larger cluster's efficiency is not measured here). The
+load average is printed before and after: on a loaded machine both numbers and the
+efficiency are low (label them so).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+CHUNK = 25
+AIM_EFFICIENCY = 0.8
+
+
+def _problem(runs: int, duration_s: float):
+    from ..config.scenario import Scenario
+    from ..core.params import TimingParams
+    from ..tune.requirements import RequirementParams
+    from ..tune.search import make_problem
+    from ..tune.uncertainty import UncertaintyParams, sample_set
+
+    base = Scenario(timing=TimingParams(physics_rate_hz=400.0))
+    s = sample_set(UncertaintyParams(samples=runs - 1), corners=False)
+    return make_problem(base, "dmpc", s, duration_s, RequirementParams(), CHUNK)
+
+
+def _time_map(pool, problem, params) -> tuple[float, dict]:
+    from ..tune.search import verify
+
+    t0 = time.perf_counter()
+    _e, table = verify(pool, problem, params)
+    return time.perf_counter() - t0, table
+
+
+def run(args) -> int:
+    from ..tune.scaleout import DaskPool, InProcess
+    from ..tune.search import base_params
+
+    runs = args.runs or (40 if args.quick else 400)
+    duration = args.duration or (6.0 if args.quick else 20.0)
+    workers = 2
+    load0 = os.getloadavg()
+    problem = _problem(runs, duration)
+    params = dict(base_params(problem.base, "dmpc"), Tr_s=0.5)
+    print(f"  work: {runs} Monte Carlo runs x {duration:g} s (physics 400 Hz), chunks of {CHUNK} "
+          f"({len(problem.chunks)} tasks); load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} "
+          f"on {os.cpu_count()} cores", flush=True)
+    t_in, table_in = _time_map(InProcess(), problem, params)
+    rate_in = runs / t_in
+    print(f"  in process:      {t_in:7.2f} s  {rate_in:8.1f} runs/s", flush=True)
+    t0 = time.perf_counter()
+    with DaskPool(workers=workers) as pool:
+        pool.warm_up()
+        t_start = time.perf_counter() - t0
+        t_dask, table_dask = _time_map(pool, problem, params)
+    rate_dask = runs / t_dask
+    speedup = rate_dask / rate_in
+    eff = speedup / workers
+    same = all(np.array_equal(table_in[k], table_dask[k], equal_nan=True) for k in table_in)
+    load1 = os.getloadavg()
+    print(f"  Dask, {workers} workers: {t_dask:7.2f} s  {rate_dask:8.1f} runs/s  (cluster start-up and "
+          f"warm-up {t_start:.1f} s, not counted)")
+    print(f"  speed-up {speedup:.2f}x, parallel efficiency {100 * eff:.0f} % (aim >= "
+          f"{100 * AIM_EFFICIENCY:.0f} %): {'met' if eff >= AIM_EFFICIENCY else 'NOT met'}")
+    print(f"  same results to the bit in process and on Dask: {'yes' if same else 'NO'}")
+    print("  projected wall time of 1 000 000 runs (measured per-worker rate x workers x measured "
+          "efficiency):")
+    for w in (1, 2, 4, 8, 16, 32, 64):
+        e = 1.0 if w == 1 else eff
+        t = 1e6 / (rate_in * w * e)
+        print(f"    {w:3d} worker(s): {t:9.0f} s = {t / 3600:6.2f} h")
+    print(f"  load average after: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}"
+          + ("  (loaded machine: figures are low)" if max(load0[0], load1[0]) > 0.5 * (os.cpu_count() or 1)
+             else ""))
+    return 0 if same else 1
