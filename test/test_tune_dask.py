@@ -29,6 +29,7 @@ def test_cluster_is_local_on_loopback(pool):
     assert pool.client.scheduler.address.startswith("tcp://127.0.0.1:")
     assert len(info["workers"]) == 2 and all(a.startswith("tcp://127.0.0.1:") for a in info["workers"])
     assert all(w["nthreads"] == 1 for w in info["workers"].values())
+    assert pool.cluster.scheduler.http_server.address == "127.0.0.1"
 
 
 @pytest.mark.parametrize("kind", ["dmpc", "compensator"])
@@ -61,7 +62,7 @@ def test_an_existing_scheduler_by_address(capsys, tmp_path):
     from dmpc_pitch import cli
 
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+                      dashboard_address="127.0.0.1:0") as cluster:
         rc = cli.main(["tune", "--scheduler", cluster.scheduler_address, "--controller", "compensator",
                        "--out", str(tmp_path), "--popsize", "2", "--maxiter", "1", "--search-samples", "1",
                        "--samples", "2", "--rounds", "1", "--verify-top", "1", "--search-duration-s", "7"])

@@ -55,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the tuned params files and tuning.json go (default out/tune)")
     parser.add_argument("--report", default=None, metavar="FILE.md",
                         help="the report (default <out>/tuning.md; plots in figures/ beside it)")
+    parser.add_argument("--json", default=None, metavar="FILE",
+                        help="every evaluated design and the chosen ones (default <out>/tuning.json)")
     parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                         help="an existing Dask scheduler (default: a local cluster on 127.0.0.1)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
@@ -264,10 +266,12 @@ def _write(args, files, results, unc, req, sp, out, report_path, pool, wall_s, s
                     verified=[e.as_dict() for e in r["history"].verified] if r["history"] else [],
                     interrupted=bool(r["history"].interrupted) if r["history"] else True)
             for k, r in results.items()}
-    (out / "tuning.json").write_text(json.dumps(dict(uncertainty=unc.to_dict(), requirements=req.to_dict(),
-                                                     search=sp.to_dict(), results=data), default=_json,
-                                                indent=1))
-    progress(f"wrote {out / 'tuning.json'}")
+    json_path = Path(args.json) if args.json else out / "tuning.json"
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(dict(command=command.strip(), uncertainty=unc.to_dict(),
+                                         requirements=req.to_dict(), search=sp.to_dict(), results=data),
+                                    default=_json, indent=1))
+    progress(f"wrote {json_path}")
     write_report(report_path, results, unc, req, sp, command.strip(), pool.description if pool else "",
                  wall_s, interrupted=status == 130)
     progress(f"wrote {report_path}")

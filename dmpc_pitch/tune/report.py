@@ -162,6 +162,68 @@ def _params_text(k: str, p: dict) -> str:
             f"zf = {p['zeta_f']:.4g}")
 
 
+def slow_modes(r, params: dict, kind: str = "dmpc") -> list[dict]:
+    """The slowest closed-loop pole (linearized, no fin limit) at the nominal point and the
+    corners, and for the DMPC the short-period pole of its design model."""
+    from ..analysis.margins import closed_loop_poles, feedback_part, law_controller, plant_matrices
+    from ..core.body_linear import coefficients
+    from .search import design_scenario
+    from .uncertainty import plants, sample_set
+
+    base, unc = r["base"], r["unc"]
+    sc = design_scenario(base, kind, params)
+    ctrl = feedback_part(law_controller(sc.law().form))
+    s = sample_set(unc, samples=0, corners=True)
+    rockets, acts = plants(s, base.rocket, base.actuator, base.timing.dt_s)
+    rows = []
+    for b, (rocket, act) in enumerate(zip(rockets, acts, strict=True)):
+        poles = closed_loop_poles(plant_matrices(rocket, act, sc.sensor, sc.Ts_s), ctrl)
+        z = poles[np.argmax(np.abs(poles))]
+        sp = np.log(complex(z)) / sc.Ts_s
+        c = coefficients(rocket)
+        rows.append(dict(point=s.point(b), kind=s.kind[b], radius=float(abs(z)), sigma=float(-sp.real),
+                         omega=float(abs(sp.imag)), body_sigma=c.a1 / 2.0,
+                         body_omega=float(np.sqrt(max(c.a0 - c.a1 ** 2 / 4.0, 0.0)))))
+    if kind == "dmpc":
+        c = coefficients(sc.nominal_design_rocket())
+        for row in rows:
+            row["model_sigma"] = c.a1 / 2.0
+            row["model_omega"] = float(np.sqrt(max(c.a0 - c.a1 ** 2 / 4.0, 0.0)))
+    return rows
+
+
+def _slow_section(results) -> list[str]:
+    if "dmpc" not in results:
+        return []
+    r = results["dmpc"]
+    L = ["## What limits the DMPC's speed", "",
+         "Eq. (19) runs the DMPC's internal models on the input alone, so their poles, among them "
+         "the lightly damped short-period pole of the design model, are poles of the closed loop "
+         "whatever the plant (an internal-model controller does not damp the body mode: "
+         "docs/paper_reproduction.md section 8). A transient excited in that mode decays as "
+         "exp(-sigma t); to fall from a fraction A of the step to the 2 % band takes ln(A / 0.02) / "
+         "sigma. The slowest closed-loop pole at the nominal point and the corners (linearized, "
+         "no fin limit), next to the design model's and the plant's short-period poles "
+         "(s = -sigma +- j w):", "",
+         "| design | point | slowest pole: sigma [1/s], w [rad/s] | design model: sigma, w | "
+         "plant body: sigma, w | 2 % time of exp(-sigma t) from 100 % [s] |",
+         "| --- | --- | --- | --- | --- | --- |"]
+    for label, params in (("files'", r["paper"].params),
+                          ("tuned", r["history"].chosen.params if r["history"] and r["history"].chosen
+                           else None)):
+        if params is None:
+            continue
+        for row in slow_modes(r, params):
+            p = row["point"]
+            name = "nominal" if row["kind"] == "nominal" else \
+                f"CLalpha x{p['CLalpha_factor']:g}, CLdelta x{p['CLdelta_factor']:g}"
+            L.append(f"| {label} | {name} | {row['sigma']:.3f}, {row['omega']:.3f} | "
+                     f"{row['model_sigma']:.3f}, {row['model_omega']:.3f} | {row['body_sigma']:.3f}, "
+                     f"{row['body_omega']:.3f} | {np.log(50.0) / row['sigma']:.2f} |")
+    L.append("")
+    return L
+
+
 def claims(results) -> list[str]:
     """The paper's claims judged between the two tuned designs (both must be present)."""
     if not all(k in results and results[k]["history"] and results[k]["history"].chosen
@@ -273,6 +335,7 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
             L.append(f"| {_f(e.summary.worst_settling_s)} | {_f(e.summary.min_stability_margin, 3)} | "
                      f"{_params_text(k, e.params)} | {'yes' if e.feasible else 'no'} |")
         L.append("")
+    L += _slow_section(results)
     L += ["## The paper's claims under fair tuning of both", "",
           "Both controllers tuned by the same search against the same requirements over the same "
           "uncertainty set; judged on the whole set:", ""] + claims(results)

@@ -55,7 +55,7 @@ class DaskPool:
             for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
                 os.environ.setdefault(var, "1")
             self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None,
+                                        host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                         silence_logs=logging.ERROR if silence_logs else logging.INFO)
             self.client = Client(self.cluster)
             self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
