@@ -297,7 +297,9 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
     cmd = [sys.executable, "-m", "dmpc_pitch.tune.cli", "--in-process", "--controller", "dmpc",
            "--out", str(tmp_path), "--popsize", "2", "--maxiter", "50", "--search-samples", "2",
            "--samples", "4", "--search-duration-s", "8"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    err_path = tmp_path / "stderr.txt"
+    err_file = open(err_path, "w")     # noqa: SIM115 - a file, not a pipe: it never fills up
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env, cwd=ROOT)
     try:
         lines = []
         deadline = time.monotonic() + 240
@@ -309,12 +311,14 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
             if "generation 1/50" in line:
                 p.send_signal(signal.SIGINT)
                 break
-        assert any("generation 1/50" in ln for ln in lines), "".join(lines) + p.stderr.read()
-        rest, err = p.communicate(timeout=120)
+        assert any("generation 1/50" in ln for ln in lines), "".join(lines) + err_path.read_text()
+        rest, _ = p.communicate(timeout=240)
     finally:
         if p.poll() is None:
             p.kill()
             p.wait()
+        err_file.close()
+    err = err_path.read_text()
     assert p.returncode == 130, err
     assert "Traceback" not in err
     assert "interrupted" in rest

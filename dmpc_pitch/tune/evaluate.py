@@ -85,10 +85,20 @@ def symmetric_gain_factor(m: dict) -> float:
 
 
 def run_chunk(sc: Scenario, chunk: Chunk, duration_s: float) -> dict[str, np.ndarray]:
-    """Metrics of every run of ``chunk`` under the design ``sc`` (the unit of scale-out work)."""
-    r = simulate_plants(sc, chunk.rockets, chunk.actuators, duration_s=duration_s, fields=KEEP)
-    rows = [run_metrics(r.t_s, r.pitch_rad[b], r.rate_rad_s[b], r.command_rad[b], sc)
-            for b in range(r.runs)]
+    """Metrics of every run of ``chunk`` under the design ``sc`` (the unit of scale-out work).
+
+    A run that diverges to a non-finite value (a statically unstable rocket) stops the
+    batch; every run of the chunk then counts as not settled (NaN metrics)."""
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = simulate_plants(sc, chunk.rockets, chunk.actuators, duration_s=duration_s, fields=KEEP)
+        rows = [run_metrics(r.t_s, r.pitch_rad[b], r.rate_rad_s[b], r.command_rad[b], sc)
+                for b in range(r.runs)]
+    except ValueError as exc:
+        if "not finite" not in str(exc):
+            raise
+        rows = [run_metrics([0.0, 1.0], [np.nan, np.nan], [np.nan, np.nan], [0.0, 0.0], sc)
+                for _ in chunk.rockets]
     out = {k: np.array([m[k] for m in rows], float) for k in METRICS if k != "radius"}
     ctrl = feedback_part(law_controller(sc.law().form))
     radius, marg = [], {k: [] for k in MARGINS}

@@ -60,12 +60,13 @@ class DaskPool:
             self.client = Client(self.cluster)
             self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        self._shared = (None, None)          # (object, its future on the cluster)
 
     def map(self, fn: Callable, items: Sequence, shared=None) -> list:
         items = list(items)
         if not items:
             return []
-        shared_f = self.client.scatter(shared, broadcast=True) if shared is not None else None
+        shared_f = self._scattered(shared)
         futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
         try:
             return self.client.gather(futures)
@@ -73,11 +74,23 @@ class DaskPool:
             self.client.cancel(futures)
             raise
 
+    def _scattered(self, shared):
+        """The cluster's copy of ``shared``: sent once while the same object is passed (a
+        search passes its problem at every generation), under a key of its own."""
+        if shared is None:
+            return None
+        obj, fut = self._shared
+        if obj is not shared:
+            fut = self.client.scatter(shared, broadcast=True, hash=False)
+            self._shared = (shared, fut)
+        return fut
+
     def warm_up(self) -> None:
         """Import the package on every worker (the first task's import is not work)."""
         self.client.run(_import_package)
 
     def close(self) -> None:
+        self._shared = (None, None)
         try:
             self.client.close()
         finally:
