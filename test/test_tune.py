@@ -299,7 +299,9 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
            "--samples", "4", "--search-duration-s", "8"]
     err_path = tmp_path / "stderr.txt"
     err_file = open(err_path, "w")     # noqa: SIM115 - a file, not a pipe: it never fills up
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env, cwd=ROOT)
+    # SIGINT at its default in the child (a test run started in the background ignores it)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, env=env, cwd=ROOT,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509
     try:
         lines = []
         deadline = time.monotonic() + 240

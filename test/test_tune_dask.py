@@ -46,7 +46,7 @@ def test_monte_carlo_on_dask_equals_in_process_to_the_bit(pool, kind):
 
 def test_search_on_dask_equals_in_process_to_the_bit(pool):
     unc = UncertaintyParams(samples=3)
-    sp = SearchParams(popsize=2, maxiter=1, search_samples=2, rounds=1, verify_top=1, search_duration_s=7.0)
+    sp = SearchParams(popsize=2, maxiter=2, search_samples=2, rounds=1, verify_top=1, search_duration_s=7.0)
     req = RequirementParams()
     h1 = tune_controller(InProcess(), BASE, "dmpc", unc, req, sp, 8.0, lambda s: None)
     h2 = tune_controller(pool, BASE, "dmpc", unc, req, sp, 8.0, lambda s: None)
@@ -71,3 +71,49 @@ def test_an_existing_scheduler_by_address(capsys, tmp_path):
         assert f"pool: Dask scheduler {cluster.scheduler_address}" in out.out
         assert (tmp_path / "compensator_tuned.yaml").exists()
         assert cluster.scheduler.status.name == "running"        # not stopped by the tool
+
+
+def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
+    """A terminal's Ctrl-C reaches the tool and its worker processes: the tool writes what it
+    found and exits 130, the workers ignore it and are stopped by the tool; no traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    import psutil
+
+    cmd = [sys.executable, "-m", "dmpc_pitch.tune.cli", "--controller", "dmpc", "--workers", "2",
+           "--out", str(tmp_path), "--popsize", "2", "--maxiter", "50", "--search-samples", "2",
+           "--samples", "4", "--search-duration-s", "8"]
+    err_path = tmp_path / "stderr.txt"
+    with open(err_path, "w") as err:
+        # SIGINT at its default in the child (a test run started in the background ignores it)
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True,
+                             cwd=Path(__file__).resolve().parents[1],
+                             env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509
+        try:
+            children = []
+            deadline = time.monotonic() + 300
+            for line in p.stdout:
+                if not children:
+                    children = psutil.Process(p.pid).children(recursive=True)
+                if "generation 1/50" in line:
+                    children = psutil.Process(p.pid).children(recursive=True)
+                    os.killpg(p.pid, signal.SIGINT)
+                    break
+                assert time.monotonic() < deadline, "no generation line"
+            rest, _ = p.communicate(timeout=240)
+        finally:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    assert p.returncode == 130, err_path.read_text()
+    assert "Traceback" not in err_path.read_text()
+    assert "interrupted" in rest and (tmp_path / "dmpc_tuned.yaml").exists()
+    assert len(children) >= 2                              # the worker processes existed ...
+    gone, alive = psutil.wait_procs(children, timeout=30)
+    assert not alive, alive                                # ... and are gone

@@ -54,9 +54,21 @@ class DaskPool:
             # one BLAS thread per worker process (the matrices are tiny; see dmpc_pitch/__init__)
             for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
                 os.environ.setdefault(var, "1")
-            self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                        silence_logs=logging.ERROR if silence_logs else logging.INFO)
+            # the worker processes ignore SIGINT (an ignored signal stays ignored across exec):
+            # a terminal's Ctrl-C reaches the whole process group, and only this process should
+            # act on it (stop the search, write what was found, then stop the cluster)
+            import signal
+            import threading
+
+            main = threading.current_thread() is threading.main_thread()
+            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+            try:
+                self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                            silence_logs=logging.ERROR if silence_logs else logging.INFO)
+            finally:
+                if main:
+                    signal.signal(signal.SIGINT, old)
             self.client = Client(self.cluster)
             self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
@@ -70,6 +82,10 @@ class DaskPool:
         futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
         try:
             return self.client.gather(futures)
+        except KeyboardInterrupt:
+            _quiet_shutdown()            # Ctrl-C: no tracebacks from the cancelled gathers
+            self.client.cancel(futures)
+            raise
         except BaseException:
             self.client.cancel(futures)
             raise
@@ -103,6 +119,14 @@ class DaskPool:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _quiet_shutdown() -> None:
+    """Silence the loggers that report the cancelled internals of an interrupted gather."""
+    import logging
+
+    for name in ("asyncio", "distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 def _import_package() -> bool:

@@ -79,7 +79,8 @@ class SearchParams(Params):
     popsize: int = spec(10, "", SRC, "population per search dimension (scipy differential_evolution)",
                         lo=1, hi=1000)
     maxiter: int = spec(12, "", SRC, "generations per round", lo=0, hi=100000)
-    tol: float = spec(0.01, "1", SRC, "relative convergence tolerance of the optimiser", lo=0.0)
+    tol: float = spec(0.0, "1", SRC, "relative convergence tolerance of the optimiser (0: every "
+                      "generation runs; penalised scores make a relative tolerance stop early)", lo=0.0)
     optimizer_seed: int = spec(1, "", SRC, "seed of the optimiser", lo=0)
     search_samples: int = spec(24, "samples", SRC, "Monte Carlo points in the search set (plus the "
                                "nominal point and the corners)", lo=0, hi=100000)
