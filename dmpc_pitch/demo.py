@@ -6,6 +6,7 @@ to MCAP, and analyses both recordings side by side into a report:
 
     out/demo/<controller>.mcap      the recordings (rosbag2-compatible MCAP)
     out/demo/report/report.md       metrics tables and plots (PNG), report.json the numbers
+    out/demo/report/report.html     the same, interactive (zoom, linked time axes), self-contained
 
 It is the launcher (``dmpc-pitch run``) and the analysis (``dmpc-pitch analyze``) chained;
 nothing here that those two commands do not do on their own.
@@ -36,6 +37,19 @@ def _newest_mcap(folder: Path, before: set[Path]) -> Path | None:
     return max(new, key=lambda p: p.stat().st_mtime) if new else None
 
 
+def incomplete(path: Path) -> str:
+    """What the recorder says it could not record ('' if complete), from the file itself."""
+    from .analysis.log import LogError, read_log
+
+    try:
+        rec = read_log(path, {}).custom_data.get("dmpc_pitch.recorder") or {}
+    except LogError as exc:
+        return f"unreadable: {exc}"
+    lost = [f"{t} {s.get('dropped', 0)} dropped, {s.get('before_start', 0)} sent before it matched"
+            for t, s in (rec.get("topics") or {}).items() if s.get("dropped") or s.get("before_start")]
+    return "; ".join(lost)
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -64,14 +78,19 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"[demo] {ctrl}: {rec} ({rec.stat().st_size / 1e6:.2f} MB, "
               f"{time.monotonic() - t0:.1f} s wall)", flush=True)
+        missing = incomplete(rec)
+        if missing:
+            print(f"[demo] WARNING: the {ctrl} recording is incomplete ({missing}); the report below "
+                  "shows it under 'Recording' (docs/recording.md, 'Known limits')", flush=True)
         recordings.append(rec)
         labels.append(ctrl)
     report_dir = out / "report"
-    cmd = [sys.executable, "-m", "dmpc_pitch.cli", "analyze", *map(str, recordings), "-o", str(report_dir)]
+    cmd = [sys.executable, "-m", "dmpc_pitch.cli", "analyze", *map(str, recordings), "-o", str(report_dir),
+           "--html"]
     for label in labels:
         cmd += ["--label", label]
     print("[demo] analysing the recordings", flush=True)
     rc = subprocess.call(cmd)
     if rc == 0:
-        print(f"[demo] done: {report_dir / 'report.md'}", flush=True)
+        print(f"[demo] done: {report_dir / 'report.md'} and {report_dir / 'report.html'}", flush=True)
     return rc

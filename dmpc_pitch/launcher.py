@@ -155,6 +155,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="topic remap given to every node, e.g. imu:=/telemetry/imu")
     parser.add_argument("--record", metavar="DIR", default=None,
                         help="also run the recorder, writing an MCAP recording into DIR")
+    parser.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                        help="also run the live node: the loop in Foxglove on ws://127.0.0.1:PORT "
+                             "(default 8765; docs/foxglove.md)")
     parser.add_argument("--log-dir", metavar="DIR", default=None,
                         help="where each node's output goes (default: a new temporary directory)")
     parser.add_argument("--stats-dir", metavar="DIR", default=None,
@@ -180,8 +183,9 @@ class UsageError(Exception):
 
 def plan(args) -> Plan:
     """Commands, duration and environment of a run; checks the configuration."""
-    from .config.loading import choose_law, loop_configs, parse_param_option
+    from .config.loading import check_lockstep_imu, choose_law, loop_configs, parse_param_option
     from .config.paths import resolve_config
+    from .config.schema import ImuParams
     from .core.params import ParameterError
     from .core.reference import ReferenceParams
 
@@ -219,6 +223,8 @@ def plan(args) -> Plan:
         shared["queue_depth"] = RECORD_QUEUE_DEPTH
     try:
         configs = loop_configs(files, law, overrides, shared)
+        if args.sim_time:
+            check_lockstep_imu(configs["sensor"][ImuParams].imu_rate_hz, configs["plant"].timing.Ts_ns)
     except ParameterError as exc:
         raise UsageError(f"bad parameter: {exc}") from None
     duration = args.duration
@@ -259,6 +265,12 @@ def plan(args) -> Plan:
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
             [x for r in args.remap for x in ("-r", r)]
         nodes = ["recorder"] + nodes
+    if args.live is not None:           # last: it subscribes only what a client asks for
+        commands["live"] = executable("live") + [
+            "--ros-args", "-p", f"port:={args.live}",
+            "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
+            [x for r in args.remap for x in ("-r", r)]
+        nodes = nodes + ["live"]
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -380,9 +392,23 @@ def run(args) -> int:
     left = group.alive()
     if left:
         status, why = 1, f"{why}; still running: {', '.join(left)}"
+    if "recorder" in group.procs:
+        _report_recording(group.procs["recorder"])
     print(f"[run] {why} (t = {progress.sim_t:g} s); logs in {log_dir}",
           file=sys.stderr if status else sys.stdout, flush=True)
     return status
+
+
+def _report_recording(m: Managed) -> None:
+    """The recording's path and the recorder's own summary line (complete, or what is missing)."""
+    text = m.log_path.read_text(errors="replace") if m.log_path.exists() else ""
+    summary = [ln for ln in text.splitlines() if "wrote " in ln and "messages" in ln]
+    started = re.search(r"recording \d+ topics to (\S+)", text)
+    if summary:
+        print(f"[run] recorder: {summary[-1].split('] ', 2)[-1].split(': ', 1)[-1]}", flush=True)
+    elif started:
+        print(f"[run] recording {started.group(1)} (the recorder wrote no summary: "
+              f"dmpc-pitch finish-bag {started.group(1)})", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

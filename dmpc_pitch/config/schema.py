@@ -74,8 +74,12 @@ class PlantRunParams(Params):
 
 @dataclass(frozen=True)
 class ImuParams(Params):
-    """What the sensor node writes into sensor_msgs/Imu besides the measurement."""
+    """The sensor node's Imu stream: its rate and what it writes besides the measurement."""
 
+    imu_rate_hz: float = spec(100.0, "Hz", "docs/telemetry.md", "Imu sample rate (the law runs at "
+                              "rate_hz whatever this is); its period must be a multiple of the "
+                              "physics step, and in sim time a multiple or a divisor of Ts",
+                              lo=0.0, lo_open=True, hi=10000.0)
     frame_id: str = spec("imu_link", "", "REP-103, Imu.msg", "header.frame_id (body FLU frame)")
     angular_velocity_variance: float = spec(3.0e-6, "rad^2/s^2", "Imu.msg",
                                             "diagonal of angular_velocity_covariance (0.1 deg/s rms)",
@@ -153,6 +157,30 @@ class ReplayParams(Params):
                 raise ParameterError(f"ReplayParams.remap entry {r!r}: expected 'from=to'")
 
 
+@dataclass(frozen=True)
+class LiveParams(Params):
+    """The live node: the loop in Foxglove (docs/foxglove.md)."""
+
+    host: str = spec("127.0.0.1", "", "docs/foxglove.md",
+                     "address the WebSocket server binds to (0.0.0.0: every interface)")
+    port: int = spec(8765, "", "docs/foxglove.md", "TCP port of the WebSocket server (0: any free port, "
+                     "logged)", lo=0, hi=65535)
+    topics: tuple = spec(tuple(LOOP_TOPICS), "", "docs/foxglove.md", "topics served (others than the "
+                         "loop's: type from the graph)", items=str)
+    parameter_nodes: tuple = spec(("controller", "compensator"), "", "docs/foxglove.md",
+                                  "nodes whose run-time parameters the parameter panel shows", items=str)
+    reliable: bool = spec(False, "", "docs/foxglove.md", "subscribe reliable (every sample; the loop's "
+                          "writers then retransmit to the viewer) instead of best effort")
+    queue_depth: int = spec(100, "messages", "docs/foxglove.md", "reader history per topic", lo=1,
+                            hi=100000)
+    message_backlog: int = spec(1024, "messages", "docs/foxglove.md", "queue per client; a client that "
+                                "does not keep up loses the oldest", lo=1, hi=1000000)
+    poll_period_s: float = spec(0.01, "s", "docs/foxglove.md", "batching period of the reader loop",
+                                lo=0.0, lo_open=True, hi=0.1)
+    nice: int = spec(10, "", "docs/foxglove.md", "scheduling niceness added to the process (the loop's "
+                     "nodes run at 0: under CPU contention the viewer yields to them)", lo=0, hi=19)
+
+
 # --------------------------------------------------------------------------------------
 # The table: node -> groups of described fields
 # --------------------------------------------------------------------------------------
@@ -208,6 +236,7 @@ NODES: dict[str, tuple[Group, ...]] = {
     "reference": (*SHARED, Group(ReferenceParams)),
     "recorder": (Group(RecorderParams),),
     "replay": (Group(ReplayParams),),
+    "live": (Group(LiveParams),),
 }
 assert set(NODES) == set(NODE_KINDS), "every node kind has its parameter groups"
 
@@ -329,6 +358,13 @@ def check_relations(cfg: NodeConfig) -> None:
         if ahead + 2 > cfg.runtime.queue_depth:
             raise ParameterError(f"queue_depth = {cfg.runtime.queue_depth}: expected at least "
                                  f"{ahead + 2} ((Ts + delay_s) / physics step + 2) for this delay and rate")
+    if cfg.node == "sensor":
+        t, rate = cfg.timing, cfg[ImuParams].imu_rate_hz
+        period = 1e9 / rate
+        if abs(period - round(period)) > 1e-3 or round(period) % t.dt_ns:
+            raise ParameterError(f"imu_rate_hz = {rate!r}: expected a rate whose period is a multiple of "
+                                 f"the physics step {t.dt_ns * 1e-6:g} ms (physics_rate_hz = "
+                                 f"{t.physics_rate_hz:g}; raise it for a faster Imu)")
     if cfg.node in ("controller", "compensator"):
         safe, limit = cfg[SAFETY].safe_command_rad, cfg[ActuatorParams].limit_rad
         if abs(safe) > limit:
