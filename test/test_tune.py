@@ -212,6 +212,16 @@ def _run_cli(argv, capsys):
     return rc, capsys.readouterr()
 
 
+def test_help_lists_every_described_option(capsys):
+    with pytest.raises(SystemExit) as exc:
+        _run_cli(["--help"], capsys)
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for option in ("--max-overshoot-pct", "--CLalpha-factor", "--model-error-filter-s", "--popsize"):
+        assert option in text
+    assert "inf) %" in text        # a unit of % is printed, not taken as a format
+
+
 def test_tune_writes_params_files_the_loop_takes_and_a_report(tmp_path, capsys):
     from dmpc_pitch.config.build import scenario_from_configs
     from dmpc_pitch.config.loading import loop_configs

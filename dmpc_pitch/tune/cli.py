@@ -67,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         g = parser.add_argument_group(title)
         for f in dataclasses.fields(cls):
             m = f.metadata
-            text = f"{m['doc']} [{range_text(f)}; default {_fmt(f.default)}]"
+            text = f"{m['doc']} [{range_text(f)}; default {_fmt(f.default)}]".replace("%", "%%")
             if isinstance(f.default, tuple):
                 g.add_argument(_option(f.name), nargs=2, type=float, metavar=("LOW", "HIGH"),
                                default=None, dest=f.name, help=text)
@@ -144,8 +144,14 @@ def check_inputs(base, kinds, unc, req, sp) -> None:
     if "dmpc" in kinds:
         import itertools
 
-        from .search import space_of
+        from .search import base_params, space_of
 
+        for H in sp.H:                                  # the files' own design model, then the box's
+            p = dict(base_params(base, "dmpc"), H=int(round(H)))
+            try:
+                design_scenario(base, "dmpc", p).law()
+            except (DMPCDesignError, DecompositionError, ParameterError) as exc:
+                raise ParameterError(f"DMPC design model of the files, H = {int(round(H))}: {exc}") from None
         space = space_of("dmpc", sp, base.Ts_s, base)
         lo, hi = np.array(space.bounds).T
         for a, d, rf, uf, H in itertools.product(sp.design_CLalpha_factor, sp.design_CLdelta_factor,
@@ -295,9 +301,10 @@ def _json(o):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ..cli import verb_main
-
-    return verb_main("dmpc_pitch.tune.cli", argv)
+    """``python -m dmpc_pitch.tune.cli``: the parser of ``dmpc-pitch tune``."""
+    parser = argparse.ArgumentParser(prog="dmpc-pitch tune", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return int(run(parser.parse_args(sys.argv[1:] if argv is None else argv)) or 0)
 
 
 if __name__ == "__main__":
