@@ -1,5 +1,6 @@
-"""The shipped tuned DMPC (config/dmpc_tuned.yaml) through the node graph in sim-time: the
-same step metrics as the tuner's batch prediction (within 1 %; in fact to rounding)."""
+"""The shipped tuned designs (config/dmpc_tuned.yaml, config/compensator_tuned.yaml) through
+the node graph in sim-time (each node its own process, --params-file): the same step metrics
+as the tuner's batch prediction (within 1 %; in fact to rounding)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ from dmpc_pitch.tune import cli as tune_cli
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
-TUNED = str(ROOT / "config" / "dmpc_tuned.yaml")
 DURATION_S = 12.0
 SS_WINDOW_S = 3.0
 
@@ -26,12 +26,18 @@ def _metrics(t_s, pitch, amplitude):
     return {k: m[k] for k in ("rise_time_s", "settling_time_s", "overshoot_pct", "settled")}
 
 
-def test_tuned_dmpc_in_the_graph_agrees_with_the_batch_prediction(procs):  # noqa: F811
-    files = tune_cli.loop_files([TUNED], "dmpc")
-    base = tune_cli.base_scenario(files, "dmpc")
-    assert base.dmpc.Tr_s < 7.0                     # the tuned design, not the paper's
+@pytest.mark.parametrize("kind", ["dmpc", "compensator"])
+def test_tuned_design_in_the_graph_agrees_with_the_batch_prediction(procs, kind):  # noqa: F811
+    tuned = str(ROOT / "config" / f"{kind}_tuned.yaml")
+    files = tune_cli.loop_files([tuned], kind)
+    base = tune_cli.base_scenario(files, kind)
+    nominal = tune_cli.base_scenario(files[:1], kind)
+    if kind == "dmpc":                              # the tuned design, not the paper's
+        assert base.dmpc.Tr_s != nominal.dmpc.Tr_s
+    else:
+        assert base.compensator.Kp != nominal.compensator.Kp
     pred = simulate_plants(base, [base.rocket], [base.actuator], duration_s=DURATION_S)
-    data = run_loop(procs, "dmpc", DURATION_S, config=[TUNED])
+    data = run_loop(procs, kind, DURATION_S, config=[tuned])
     amp = base.reference.amplitude_rad
     want = _metrics(pred.t_s, pred.pitch_meas_rad[0], amp)
     got = _metrics(data.t_s, data.pitch_meas_rad, amp)
