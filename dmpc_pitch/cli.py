@@ -17,6 +17,7 @@ VERBS = {
     "reproduce": ("dmpc_pitch.repro.run", "reproduce the paper: docs/paper_reproduction.md + figures"),
     "envelope": ("dmpc_pitch.analysis.envelope", "fly the envelope: fixed vs scheduled gains along a "
                  "flight profile (docs/envelope.md)"),
+    "tune": ("dmpc_pitch.tune.cli", "robust tuning of both controllers over an uncertainty set (Dask)"),
     "bench": ("dmpc_pitch.bench_cli", "benchmarks (core, graph, analysis): figures and ratios"),
     "run": ("dmpc_pitch.launcher", "start the node graph (each node its own process)"),
     "analyze": ("dmpc_pitch.analysis.report", "analyse MCAP recordings into a report"),
