@@ -23,6 +23,7 @@ SUITES = {
     "analysis": ("dmpc_pitch.bench.analysis_bench", "MCAP reading and analysis throughput"),
     "soak": ("dmpc_pitch.bench.soak_bench", "hours of lockstep and minutes of real time: memory, misses"),
     "live": ("dmpc_pitch.bench.live_bench", "what the live node (Foxglove) costs the real-time loop"),
+    "tune": ("dmpc_pitch.bench.tune_bench", "tuning Monte Carlo: in process against 2 Dask workers"),
 }
 
 
