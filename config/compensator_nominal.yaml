@@ -5,7 +5,7 @@
     rate_hz: 100.0
     physics_rate_hz: 400.0
     queue_depth: 100
-    executor: waitset
+    executor: events
 plant:
   ros__parameters:
     body: linear

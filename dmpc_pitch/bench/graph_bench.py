@@ -1,14 +1,16 @@
 """``dmpc-pitch bench --only graph``: the node graph's speed, timing and fidelity.
 
+0. What one Imu costs to read (controller) and write (sensor), rclpy vs the direct CDR.
 1. Fidelity of the physics step (offline, no ROS): both controllers' nominal step metrics
    for physics steps of 5, 2.5, 1 ms against a 0.5 ms run (and the compensator with the
    zoh discretization of Gf, the sensitive variant) (the graph equals the
    offline loop at the same step to rounding, test_graph.py, so these are the graph's).
 2. Sim-time speed of the whole graph (``dmpc-pitch run``, five processes) for physics
-   rates 200, 400, 1000 Hz, EventsExecutor and SingleThreadedExecutor, against the
-   offline simulator at the same step timed in this run (the ratio is the graph's cost);
+   rates 200, 400, 1000 Hz, the waitset loop, EventsExecutor and SingleThreadedExecutor,
+   against the offline simulator at the same step timed in this run (the ratio is the graph's cost);
    CPU per node from /proc, per simulated second, after a 1 s warm-up.
-3. Real time over ``--rt-duration`` s (default 60) per executor: timer period jitter,
+3. Real time over ``--rt-duration`` s (default 60), idle and beside ``--load`` busy
+   processes, per executor, and loaded with ``--rt-priority``: timer period jitter,
    sample -> fin-command latency (at the actuator; and at the controller's publish),
    loop delay sample -> fin movement, missed ticks / late commands, CPU per node (%% of
    a core from /proc over the steady window: start-up + 2 s cut).
@@ -414,8 +416,9 @@ def add_suite_arguments(parser) -> None:
     parser.add_argument("--load", type=int, default=4, metavar="N",
                         help="busy processes beside the loaded real-time runs (default 4: two per core "
                              "on two cores; 0: idle runs only)")
-    parser.add_argument("--executors", default="waitset,events", metavar="LIST",
-                        help="executors of the idle and loaded runs (default waitset,events)")
+    parser.add_argument("--executors", default="events,waitset", metavar="LIST",
+                        help="executors of the idle and loaded runs; the first also runs with "
+                             "--rt-priority (default events,waitset)")
     parser.add_argument("--rt-priority", type=int, default=50, metavar="P",
                         help="SCHED_FIFO priority of the loaded run with --rt-priority (default 50; 0: no "
                              "such run)")
@@ -427,7 +430,7 @@ def rt_variants(args) -> list[RtVariant]:
     from ..config.schema import EXECUTORS
     from ..timing.placement import Placement, PlacementError
 
-    executors = [e.strip() for e in str(getattr(args, "executors", "waitset,events")).split(",") if e.strip()]
+    executors = [e.strip() for e in str(getattr(args, "executors", "events,waitset")).split(",") if e.strip()]
     bad = [e for e in executors if e not in EXECUTORS]
     if bad or not executors:
         raise RuntimeError(f"--executors {getattr(args, 'executors', '')!r}: expected some of "
@@ -463,9 +466,10 @@ def run(args) -> int:
             out["fidelity"] = fidelity(10.0 if quick else 20.0)
             print_fidelity(out["fidelity"])
         if "sim" not in skip:
-            combos = [(400.0, "events", False), (400.0, "single", False)]
+            combos = [(400.0, "events", False), (400.0, "waitset", False)]
             if not quick:
-                combos += [(200.0, "events", False), (1000.0, "events", False), (400.0, "events", True)]
+                combos += [(400.0, "single", False), (200.0, "events", False), (1000.0, "events", False),
+                           (400.0, "events", True)]
             offline = {}
             for rate in sorted({c[0] for c in combos}):
                 offline[rate] = offline_speed(rate, sim_d)
@@ -473,13 +477,17 @@ def run(args) -> int:
             for rate, ex, clk in combos:
                 print(f"  sim-time run: {rate:g} Hz, {ex}{', /clock every step' if clk else ''}, "
                       f"{sim_d:g} s ...", flush=True)
-                rows.append(sim_speed(rate, ex, sim_d, work, clk))
+                try:
+                    rows.append(sim_speed(rate, ex, sim_d, work, clk))
+                except RuntimeError as exc:        # reported, and the other runs still made
+                    print(f"    FAILED: {str(exc).splitlines()[0]}; see {work}", flush=True)
             out["sim"], out["offline_speed"] = rows, offline
             print_sim(rows, offline)
-            default = next(r for r in rows if r["rate_hz"] == 400.0 and r["executor"] == "events"
-                           and not r["clock_every_step"])
-            print(f"    default (400 Hz, events): {default['speed']:.2f}x: "
-                  f"{_ok(default['speed'] >= AIMS['sim_speed'])} (>= {AIMS['sim_speed']}x)")
+            default = next((r for r in rows if r["rate_hz"] == 400.0 and r["executor"] == "events"
+                            and not r["clock_every_step"]), None)
+            if default is not None:
+                print(f"    default (400 Hz, events): {default['speed']:.2f}x: "
+                      f"{_ok(default['speed'] >= AIMS['sim_speed'])} (>= {AIMS['sim_speed']}x)")
         if "rt" not in skip:
             out["rt"] = []
             for v in rt_variants(args):

@@ -49,7 +49,7 @@ class NodeRuntimeParams(Params):
     queue_depth: int = spec(100, "samples", "docs/topics.md",
                             "history depth of the loop topics; sim-time needs (Ts + Td)/dt + 2",
                             lo=1, hi=100000)
-    executor: str = spec("waitset", "", "docs/latency.md",
+    executor: str = spec("events", "", "docs/latency.md",
                          "how the node waits for work: 'waitset' (one rcl wait set, messages taken "
                          "directly), 'events' (rclpy EventsExecutor), 'single' "
                          "(SingleThreadedExecutor)", choices=EXECUTORS)

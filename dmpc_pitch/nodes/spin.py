@@ -2,11 +2,13 @@
 
 ``executor`` parameter (docs/latency.md has what each costs):
 
-- ``waitset`` (default): ``WaitSetLoop``, one rcl wait set over the node's entities,
+- ``events`` (default): rclpy's EventsExecutor, driven by ``spin_once`` (its ``spin()``
+  hangs). Measured the cheapest (docs/latency.md); its callbacks get no message info.
+- ``waitset``: ``WaitSetLoop``, one rcl wait set over the node's entities,
   rebuilt only when they change; every message a ready subscription holds is taken at
   once and handed to its callback, timers and services (the parameter services) are
-  served the same way. No task machinery, no per-wake generator.
-- ``events``: rclpy's EventsExecutor, driven by ``spin_once`` (its ``spin()`` hangs).
+  served the same way. No task machinery, no per-wake generator; in Python, it costs more
+  than the EventsExecutor's C++ loop.
 - ``single``: rclpy's SingleThreadedExecutor.
 
 All three run the node's callbacks in this thread, one at a time, so the nodes need no
