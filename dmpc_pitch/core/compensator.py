@@ -12,13 +12,11 @@ batch simulator and the margin analysis all use.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import scipy.signal
 
 from .linear_law import LinearForm, LinearLaw
-from .params import CompensatorParams, ParameterError
+from .params import CompensatorParams
 
 
 def rate_filter_tf(p: CompensatorParams):
@@ -58,10 +56,7 @@ class Compensator(LinearLaw):
 
     def retune(self, p: CompensatorParams) -> None:
         """Take the run-time fields of ``p`` (Kp, Kr); any other change is refused."""
-        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
-                 and getattr(p, f.name) != getattr(self.p, f.name)]
-        if fixed:
-            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        self.p.check_runtime_change(p)
         self.set_gains(p.Kp, p.Kr)
 
     def internals(self) -> dict:

@@ -193,26 +193,13 @@ def linear_form(d: DMPCDesign) -> LinearForm:
     if d.af > 0.0:
         return _filtered_form(d)
     n, m = d.n, d.delay_whole
-    nh = m + 1
-    p = 2 * n + nh
+    M, N = _model_shift(d)
+    p = M.shape[0]
     L = np.zeros(p)
     L[:n] = d.Kxm1 - d.Kd * d.Cm1                  # + Kxm1 xm1, - Kd ym1
     L[n:2 * n] = d.Kd * d.Cd                        # + Kd ym1_d
     L[2 * n:2 * n + m] = -d.Kd * d.K * d.Ts_s       # - Kd (ym2 - ym2_d), whole samples
     L[2 * n + m] += -d.Kd * d.K * d.delay_frac_s    # ... and the fractional one
-    M = np.zeros((p, p))
-    N = np.zeros(p)
-    M[:n, :n] = d.Am1
-    N[:n] = d.Bm1
-    M[n:2 * n, n:2 * n] = d.Ad
-    M[n:2 * n, 2 * n + m] = d.Bd_old                # u(k-m-1)
-    if m == 0:
-        N[n:2 * n] += d.Bd_new                      # u(k-m) = u(k)
-    else:
-        M[n:2 * n, 2 * n + m - 1] = d.Bd_new        # u(k-m)
-    N[2 * n] = 1.0                                  # history shift: u(k) becomes u(k-1)
-    for i in range(1, nh):
-        M[2 * n + i, 2 * n + i - 1] = 1.0
     return LinearForm(L=L, d=np.array([d.Kd, -d.Kd, 0.0]), M=M, N=N, E=np.zeros((p, 3)), Ts_s=d.Ts_s)
 
 
@@ -293,10 +280,7 @@ class DMPC(LinearLaw):
         cur = self.params
         if cur is None:
             raise ParameterError("DMPC tuning: this DMPC was given explicit gains; nothing to retune")
-        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
-                 and getattr(p, f.name) != getattr(cur, f.name)]
-        if fixed:
-            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        cur.check_runtime_change(p)
         if p.Tr_s != cur.Tr_s:
             self.set_reference_time(p.Tr_s)
 

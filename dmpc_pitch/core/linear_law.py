@@ -104,6 +104,16 @@ def _compile_kernel(f: LinearForm, limit_rad: float):
     return scope["kernel"]
 
 
+def rest_point(form: LinearForm, limit_rad: float, u_rad: float, pitch_rad: float,
+               rate_rad_s: float) -> tuple[list[float], float]:
+    """(state z, applied u) at rest for a constant past input ``u_rad`` (limited; 0 if not
+    finite) and constant measurements (non-finite ones read as 0): a bumpless restart."""
+    u = min(max(float(u_rad), -limit_rad), limit_rad) if math.isfinite(u_rad) else 0.0
+    v = (0.0, pitch_rad if math.isfinite(pitch_rad) else 0.0,
+         rate_rad_s if math.isfinite(rate_rad_s) else 0.0)
+    return [float(x) for x in form.rest_state(u, v)], u
+
+
 class LinearLaw:
     """A control law given by its LinearForm: step, applied input, bumpless restart.
 
@@ -149,11 +159,7 @@ class LinearLaw:
         """Bumpless re-initialisation: the state at rest for a constant past applied
         input ``u_rad`` and constant measurements (DMPC: models at the equilibrium of u,
         the input history full of it; compensator: the rate filter at rest for the rate)."""
-        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad) if math.isfinite(u_rad) else 0.0
-        v = (0.0, pitch_rad if math.isfinite(pitch_rad) else 0.0,
-             rate_rad_s if math.isfinite(rate_rad_s) else 0.0)
-        self._z = [float(x) for x in self.form.rest_state(u, v)]
-        self.u_rad = u
+        self._z, self.u_rad = rest_point(self.form, self.limit_rad, u_rad, pitch_rad, rate_rad_s)
 
     def state(self) -> list[float]:
         """A copy of the state z (layout of the form)."""

@@ -133,6 +133,14 @@ class Params:
     def _check_relations(self) -> None:
         """Cross-field checks; subclasses override."""
 
+    def check_runtime_change(self, new: Params) -> None:
+        """ParameterError (one line) if ``new`` differs from this in a field that is not
+        marked ``runtime`` (those are fixed while a law runs)."""
+        fixed = [f.name for f in dataclasses.fields(self) if not f.metadata.get("runtime")
+                 and getattr(new, f.name) != getattr(self, f.name)]
+        if fixed:
+            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+
     @classmethod
     def from_dict(cls, values: dict[str, Any]):
         """Build from a plain mapping; unknown keys raise instead of being ignored."""

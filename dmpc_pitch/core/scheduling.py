@@ -56,7 +56,7 @@ from .body_linear import body_pitch_tf
 from .compensator import linear_form as compensator_form
 from .dmpc import DMPCDesign, design_dmpc, linear_form, with_reference_pole
 from .limits import check_limit
-from .linear_law import LawInputError, LinearForm
+from .linear_law import LawInputError, LinearForm, rest_point
 from .params import CompensatorParams, DMPCParams, ParameterError, Params, RocketParams, spec
 
 SCHEDULED, HOLDING, DESIGN, WAITING = "scheduled", "holding", "design", "waiting"
@@ -349,11 +349,7 @@ class _ScheduledLaw:
 
     def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
         """Bumpless re-initialisation at the current schedule point (``LinearLaw.restart``)."""
-        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad) if math.isfinite(u_rad) else 0.0
-        v = (0.0, pitch_rad if math.isfinite(pitch_rad) else 0.0,
-             rate_rad_s if math.isfinite(rate_rad_s) else 0.0)
-        self._z = [float(x) for x in self.form.rest_state(u, v)]
-        self.u_rad = u
+        self._z, self.u_rad = rest_point(self.form, self.limit_rad, u_rad, pitch_rad, rate_rad_s)
 
     def state(self) -> list[float]:
         return list(self._z)
@@ -566,10 +562,7 @@ class ScheduledDMPC(_ScheduledLaw):
 
     def retune(self, p: DMPCParams) -> None:
         """Take the run-time fields of ``p`` (Tr_s); any other change is refused."""
-        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
-                 and getattr(p, f.name) != getattr(self.params, f.name)]
-        if fixed:
-            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        self.params.check_runtime_change(p)
         if p.Tr_s != self.params.Tr_s:
             self.set_reference_time(p.Tr_s)
 
@@ -637,10 +630,7 @@ class ScheduledCompensator(_ScheduledLaw):
 
     def retune(self, p: CompensatorParams) -> None:
         """Take the run-time fields of ``p`` (Kp, Kr); any other change is refused."""
-        fixed = [f.name for f in dataclasses.fields(p) if not f.metadata.get("runtime")
-                 and getattr(p, f.name) != getattr(self.p, f.name)]
-        if fixed:
-            raise ParameterError(f"{', '.join(fixed)}: fixed at start (restart the node)")
+        self.p.check_runtime_change(p)
         self.set_gains(p.Kp, p.Kr)
 
     def internals(self) -> dict:
