@@ -32,11 +32,14 @@ from pathlib import Path
 
 from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
 from .config.paths import executable
-from .config.schema import EXECUTORS
+from .config.schema import EXECUTORS, SAFETY
+from .config.topics import LOOP_TOPICS
 from .timing.placement import Placement, PlacementError, parse_cpus
 
 RECORD_QUEUE_DEPTH = 2000       # --record: samples each loop publisher keeps (5 s at 400 Hz)
 RECORDER_READY_S = 30.0         # --record: longest wait for the recorder before the loop starts
+GATE_TIMEOUT_S = 30.0           # --record --sim-time: longest wait for the loop's publishers
+SIM_GATE = "/pitch/true"        # ... before the recorder subscribes this (the plant then starts)
 PROGRESS = re.compile(r"progress t = ([0-9.]+) s\s+pitch = (-?[0-9.e+-]+) rad"
                       r".*?(?:\(([0-9.]+)x real time\))?$")
 CLEAN_STOP = (0, -signal.SIGINT, -signal.SIGTERM)
@@ -263,8 +266,9 @@ def plan(args) -> Plan:
         if node == "plant":
             if duration is not None:
                 cmd += ["-p", f"plant:duration_s:={float(duration)!r}"]
-            if args.record and args.sim_time:
-                cmd += ["-p", "plant:wait_subscribers:=1"]
+            if args.record and args.sim_time:     # the recorder's gate (below), then t = 0
+                cmd += ["-p", "plant:wait_subscribers:=1",
+                        "-p", f"plant:wait_timeout_s:={RECORDER_READY_S + GATE_TIMEOUT_S!r}"]
         if args.stats_dir:
             cmd += ["-p", f"{node}:stats_path:={Path(args.stats_dir).resolve() / (node + '.json')}"]
         for r in args.remap:
@@ -276,6 +280,14 @@ def plan(args) -> Plan:
             "--ros-args", "-p", f"output_dir:={Path(args.record).resolve()}",
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
             [x for r in args.remap for x in ("-r", r)]
+        if args.sim_time:
+            # /pitch/true (the plant's start) is subscribed once every other publisher of the
+            # loop has matched: nothing arrives late, the file is in time order
+            diag = configs[CONTROLLER_NODE[law]][SAFETY].diagnostics_period_s > 0
+            waited = [t for t in LOOP_TOPICS if t != SIM_GATE and (diag or t != "/diagnostics")]
+            commands["recorder"] += ["-p", f"start_gate:={SIM_GATE}",
+                                     "-p", f"wait_publishers:={ros_param_value(waited)}",
+                                     "-p", f"gate_timeout_s:={GATE_TIMEOUT_S!r}"]
         nodes = ["recorder"] + nodes
     if args.live is not None:           # last: it subscribes only what a client asks for
         commands["live"] = executable("live") + [

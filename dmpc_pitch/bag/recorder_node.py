@@ -66,6 +66,12 @@ class Recorder(DescribedNode):
         self.depth = p.queue_depth                           # >= every publisher's history
         self.poll_s = p.poll_period_s
         self.expect_tl = p.expect_transient_local
+        # sim time: the gate topic (the plant's start) is subscribed once the others have matched
+        self.gate = p.start_gate if p.start_gate and bool(self.get_parameter("use_sim_time").value) else ""
+        self.gate_for = [t for t in p.wait_publishers if t != self.gate]
+        self.gate_timeout_s = p.gate_timeout_s
+        if self.gate and self.gate not in topics:
+            raise BagError(f"start_gate {self.gate!r}: expected one of the recorded topics")
         self.types = {t: LOOP_TOPICS[t] for t in topics if t in LOOP_TOPICS}
         for entry in filter(None, extra):
             topic, sep, msgtype = entry.partition("=")
@@ -124,6 +130,8 @@ class Recorder(DescribedNode):
             return
         known = None
         for topic in self.wanted:
+            if topic == self.gate:
+                continue
             msgtype = self.types.get(topic)
             if msgtype is None:
                 if known is None:
@@ -303,12 +311,36 @@ class Recorder(DescribedNode):
         except OSError as exc:
             self._fail(exc)
             return 0
+        if self.gate:
+            self._try_gate(now)
         if now >= self._next_graph:          # often in the first seconds (discovery), then 1 Hz
             self._next_graph = now + (0.1 if now - self._started < 10.0 else 1.0)
             self._check_graph()
         if self.retiring:
             self._retire(now)
         return n
+
+    def _try_gate(self, now: float) -> None:
+        """Subscribe ``start_gate`` once every ``wait_publishers`` topic has a matched
+        publisher (or after ``gate_timeout_s``, with a warning naming the missing ones).
+
+        In sim time nothing is sent before the plant's first /clock, and the plant holds
+        it until /pitch/true has a subscriber: gating that subscription on the other
+        matches makes every message arrive when it is sent, so the file is in time order
+        (a cut file is a prefix of the run) instead of holding a late match's history at
+        its end."""
+        missing = [t for t in self.gate_for if t not in self.subs or self.subs[t].get_publisher_count() < 1]
+        waited = now - self._started
+        if missing and waited < self.gate_timeout_s:
+            return
+        gate, self.gate = self.gate, ""
+        if missing:
+            self.get_logger().warning(f"subscribing {gate} after {waited:.1f} s without a publisher "
+                                      f"matched on {', '.join(missing)}")
+        else:
+            self.get_logger().info(f"publishers matched on {len(self.gate_for)} topics after "
+                                   f"{waited:.2f} s; subscribing {gate}")
+        self._check_graph()
 
     def _channel(self, topic: str, msgtype: str):
         offered = [to_rosbags(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]

@@ -130,6 +130,16 @@ class RecorderParams(Params):
                                         "recording only other publishers")
     poll_period_s: float = spec(0.005, "s", "docs/recording.md",
                                 "batching period of the reader loop", lo=0.0, lo_open=True, hi=0.1)
+    start_gate: str = spec("", "", "docs/recording.md",
+                           "sim time: a topic subscribed only once every wait_publishers topic has a "
+                           "matched publisher (the plant holds t = 0 until /pitch/true has a "
+                           "subscriber: the file is then in time order from the first message)")
+    wait_publishers: tuple = spec((), "", "docs/recording.md",
+                                  "topics whose publishers must be matched before start_gate is "
+                                  "subscribed", items=str)
+    gate_timeout_s: float = spec(30.0, "s", "docs/recording.md",
+                                 "wall time to wait for them, then subscribe start_gate anyway with "
+                                 "a warning", lo=0.0)
 
 
 MESSAGE_ORDERS = ("sent", "received")
