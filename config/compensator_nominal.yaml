@@ -12,6 +12,7 @@ plant:
     duration_s: 0.0
     wait_subscribers: 0
     wait_timeout_s: 10.0
+    wait_fins_s: 10.0
     clock_every_step: false
     progress_s: 1.0
     ne: 2.8284271247461903
@@ -126,3 +127,5 @@ reference:
     start_s: 0.0
     period_s: 20.0
     duration_s: 50.0
+    start_on: imu
+    start_timeout_s: 10.0

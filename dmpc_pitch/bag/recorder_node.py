@@ -20,7 +20,6 @@ parameter exits 2; each with one line on stderr.
 
 from __future__ import annotations
 
-import importlib
 import json
 import sys
 import time
@@ -31,6 +30,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from ..config.schema import RecorderParams
 from ..config.topics import LOOP_TOPICS
 from ..nodes.base import DescribedNode, run
+from ..nodes.msgs import message_class
 from .errors import BagError
 from .qos import adapted, to_rosbags
 from .sequence import SequenceTracker
@@ -43,15 +43,6 @@ CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 NATIVE_ERRORS = (_rclpy.InvalidHandle, _rclpy.RCLError, SystemError)
 SWITCH_S = 2.0           # old and new subscription side by side when the QoS is changed
 WAIT_S = 0.1             # longest sleep without data (chunk age, sim-time placing, graph)
-
-
-def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Name``; BagError if it is not installed."""
-    try:
-        pkg, kind, name = msgtype.split("/")
-        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError):
-        raise BagError(f"message type {msgtype!r}: expected an installed pkg/msg/Type") from None
 
 
 class Recorder(DescribedNode):

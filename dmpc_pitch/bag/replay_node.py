@@ -38,9 +38,9 @@ from rclpy.duration import Duration
 
 from ..config.schema import ReplayParams
 from ..nodes.base import DescribedNode, run
+from ..nodes.msgs import message_class
 from .errors import BagError
 from .qos import to_rclpy
-from .recorder_node import message_class
 
 
 class Replay(DescribedNode):

@@ -67,11 +67,28 @@ class PlantRunParams(Params):
                                  "this many subscribers (recorders, observers)", lo=0, hi=1000)
     wait_timeout_s: float = spec(10.0, "s", "docs/topics.md", "wall time to wait for them, then start "
                                  "anyway with a warning", lo=0.0)
+    wait_fins_s: float = spec(10.0, "s", "docs/architecture.md", "real time: publish nothing until "
+                              "the first fin deflection arrives (the loop is closed; the flight starts "
+                              "then), at most this long, then start with the fins at 0 and a warning "
+                              "(0: start at once)", lo=0.0)
     clock_every_step: bool = spec(False, "", "docs/architecture.md", "sim-time: publish /clock at every "
                                   "physics step (true) or at controller ticks only (false: half the "
                                   "CPU, docs/latency.md)")
     progress_s: float = spec(1.0, "s", "docs/parameters.md", "log a progress line every this much "
                              "clock time (0: never)", lo=0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceRunParams(Params):
+    """When the reference node's profile starts (real time; in sim time it is clock time)."""
+
+    start_on: str = spec("imu", "", "docs/architecture.md",
+                         "real time: the profile's t = 0 is the first message on this topic (the "
+                         "first Imu: the simulated plant flies only once the loop is closed, real "
+                         "telemetry starts the profile with the data); '': the node's first tick")
+    start_timeout_s: float = spec(10.0, "s", "docs/architecture.md",
+                                  "real time: start anyway after this long without it, with a warning",
+                                  lo=0.0)
 
 
 @dataclass(frozen=True)
@@ -252,7 +269,7 @@ NODES: dict[str, tuple[Group, ...]] = {
     "controller": (*SHARED, FIN_LIMIT, Group(DMPCParams), DESIGN_MODEL, Group(ExplicitGainsParams),
                    TELEMETRY, SAFETY, SCHEDULE),
     "compensator": (*SHARED, FIN_LIMIT, Group(CompensatorParams), TELEMETRY, SAFETY, SCHEDULE),
-    "reference": (*SHARED, Group(ReferenceParams)),
+    "reference": (*SHARED, Group(ReferenceParams), Group(ReferenceRunParams)),
     "recorder": (Group(RecorderParams),),
     "replay": (Group(ReplayParams),),
     "live": (Group(LiveParams),),

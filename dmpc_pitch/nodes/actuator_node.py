@@ -15,6 +15,9 @@ The delay is measured from the sample time t_k of the command, not from its arri
   t_k + Td - dt it takes effect at the next physics step instead of t_k + Td (counted as
   ``late_commands``). The controller counts the commands it published a period or more
   after their sample (``late_publish``): those belong to a later tick.
+  It starts (publishes its first deflection) once /fin/command has a publisher matched:
+  the plant flies from its first deflection, so no command is given before the path from
+  the controller to the body is closed (docs/architecture.md, "Starting in real time").
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ class ActuatorNode(GraphNode):
         self.stats.period("physics_timer", self.dt_ns).record(time.monotonic_ns())
         t = self.grid_time(self.dt_ns)
         if not self.started:
+            if self.sub.get_publisher_count() < 1:      # nobody to take commands from yet
+                return
             self.started = True
             self.act.reset(t)
             self.attribution.start(t)

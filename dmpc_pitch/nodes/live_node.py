@@ -51,6 +51,7 @@ from ..config.kinds import NODE_KINDS
 from ..config.schema import LiveParams, entries
 from ..config.topics import LOOP_TOPICS, TOPICS
 from .base import DescribedNode, run
+from .msgs import message_class
 
 CLOCK = TOPICS["clock"].absolute
 DIAGNOSTICS = TOPICS["diagnostics"].absolute
@@ -58,14 +59,6 @@ WAIT_S = 0.1                  # longest sleep of the main loop (subscription cha
 GRAPH_S = 1.0                 # how often topics of unknown type are looked up in the graph
 PARAM_TIMEOUT_S = 2.0         # a parameter service call from the panel
 NATIVE_ERRORS = (_rclpy.InvalidHandle, _rclpy.RCLError, SystemError)
-
-
-def message_class(msgtype: str):
-    """The Python class of ``pkg/msg/Name`` (for the subscription; never used to decode)."""
-    import importlib
-
-    pkg, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def ros2msg_schema(msgtype: str, typestore=None) -> bytes:

@@ -22,6 +22,7 @@ deserializer, so the result is the same either way (tested on random messages).
 
 from __future__ import annotations
 
+import importlib
 import math
 import struct
 
@@ -132,3 +133,12 @@ def diagnostic_array(health: Health, name: str, hardware_id: str, stamp) -> Diag
     arr.header.stamp = stamp
     arr.status = [status]
     return arr
+
+
+def message_class(msgtype: str):
+    """The Python class of ``pkg/msg/Name``; ValueError if it is not installed."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        raise ValueError(f"message type {msgtype!r}: expected an installed pkg/msg/Type") from None

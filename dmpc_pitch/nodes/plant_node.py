@@ -8,7 +8,10 @@ at every physics step, and in sim-time the clock.
   message is delta_a(t_i), and the body moves from t_{i-1} to t_i with the deflection
   interpolated linearly (FOH), exactly as ``sim.closed_loop``.
 - real time: a physics-rate timer on the system clock; at t_j the body moves to t_j with
-  the latest deflection received (the actuator sent delta_a(t_j) one step ahead).
+  the latest deflection received (the actuator sent delta_a(t_j) one step ahead). The
+  flight (t_0, the first state) starts at the first tick after the first deflection
+  arrived (``wait_fins_s``): before that the loop is not closed, and a controller that
+  ran on the states would command fins the body does not feel.
 """
 
 from __future__ import annotations
@@ -75,6 +78,8 @@ class PlantNode(GraphNode):
             self.try_start()
         else:
             self.deflection_rad = 0.0
+            self.fins_heard = not self.run_p.wait_fins_s > 0
+            self.wait_started = time.monotonic()
             self.timer = self.aligned_timer(self.dt_ns, self.on_timer)
 
     # -- sim-time ------------------------------------------------------------------------
@@ -100,6 +105,7 @@ class PlantNode(GraphNode):
     def on_deflection(self, msg: Float64) -> None:
         if not self.sim:
             self.deflection_rad = msg.data
+            self.fins_heard = True
             return
         if not self.started:
             self.pending.append(msg.data)
@@ -120,6 +126,14 @@ class PlantNode(GraphNode):
         self.stats.period("physics_timer", self.dt_ns).record(now)
         t = self.grid_time(self.dt_ns)
         if self.t0_ns is None:
+            waited = time.monotonic() - self.wait_started
+            if not self.fins_heard:
+                if waited < self.run_p.wait_fins_s:
+                    return
+                self.get_logger().warning(f"no fin deflection after {waited:.1f} s: the flight starts "
+                                          "with the fins at 0")
+            elif self.run_p.wait_fins_s > 0:
+                self.get_logger().info(f"fins connected after {waited:.2f} s: the flight starts")
             self.t0_ns = t
             self.wall_start = time.monotonic()
             self.body.reset(t)

@@ -6,8 +6,12 @@
   clock is read from an own reliable, transient-local /clock subscription, not from the
   node's TimeSource (best-effort, volatile): a late match or a lost sample would
   otherwise leave the stream short and stall the lockstep.
-- real time: at every tick (aligned timer) the value w(t - t_start), t_start being this
-  node's first tick; the controller uses the latest.
+- real time: at every tick (aligned timer) the value w(t - t_start); the controller uses
+  the latest. t_start is the first tick after the first message on ``start_on`` (default
+  imu: the simulated plant publishes only once the fins are connected, so the profile
+  starts with the closed loop, as in the offline loop; with real telemetry, with the data) or after
+  ``start_timeout_s`` without one (a warning); with ``start_on`` = '' the node's first
+  tick. Nothing is published before t_start.
 """
 
 from __future__ import annotations
@@ -18,9 +22,11 @@ import time
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from ..config.topics import TOPICS
+from ..config.schema import ReferenceRunParams
+from ..config.topics import LOOP_TOPICS, TOPICS
 from ..core.reference import Reference, ReferenceParams
-from .base import CLOCK_QOS, GraphNode, run
+from .base import CLOCK_QOS, GraphNode, run, subscriber_qos
+from .msgs import message_class
 
 #: how far ahead of the clock the sim-time stream runs [ticks]
 LOOKAHEAD_TICKS = 10
@@ -45,7 +51,41 @@ class ReferenceNode(GraphNode):
             self.clock_sub = self.create_subscription(Clock, TOPICS["clock"].name, self.on_clock, CLOCK_QOS)
             self.publish_ahead(0)
         else:
+            run_p = self.config[ReferenceRunParams]
+            self.start_on, self.start_timeout_s = run_p.start_on, run_p.start_timeout_s
+            self.start_sub, self.start_heard = None, not self.start_on
+            self.waiting_since = time.monotonic()
+            self.subscribe_start()
             self.timer = self.aligned_timer(self.Ts_ns, self.on_timer)
+
+    # -- real time: when the profile starts ---------------------------------------------
+    def subscribe_start(self) -> None:
+        """Subscribe ``start_on`` (best effort: matches any publisher) once its type is
+        known: from the loop's table, else from the graph (looked at every tick)."""
+        if self.start_heard or self.start_sub is not None:
+            return
+        name = self.resolve_topic_name(self.start_on)
+        msgtype = LOOP_TOPICS.get(name)
+        if msgtype is None:
+            msgtype = dict(self.get_topic_names_and_types()).get(name, [None])[0]
+            if msgtype is None:
+                return
+        self.start_sub = self.create_subscription(message_class(msgtype), self.start_on, self.on_start,
+                                                  subscriber_qos(False, 1, sensor_data=True), raw=True)
+
+    def on_start(self, _data: bytes) -> None:
+        self.start_heard = True
+
+    def ready_to_start(self) -> bool:
+        if self.start_heard:
+            return True
+        waited = time.monotonic() - self.waiting_since
+        if waited < self.start_timeout_s:
+            self.subscribe_start()
+            return False
+        self.get_logger().warning(f"no message on {self.resolve_topic_name(self.start_on)} after "
+                                  f"{waited:.1f} s: the profile starts now (start_on:='' starts at once)")
+        return True
 
     def on_clock(self, msg: Clock) -> None:
         self.publish_ahead(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
@@ -61,7 +101,14 @@ class ReferenceNode(GraphNode):
         self.stats.period("tick_timer", self.Ts_ns).record(time.monotonic_ns())
         t = self.grid_time(self.Ts_ns)
         if self.t_start is None:
+            if not self.ready_to_start():
+                return
             self.t_start = t
+            if self.start_sub is not None:      # it served: destroyed from the timer
+                self.destroy_subscription(self.start_sub)
+                self.start_sub = None
+                self.get_logger().info(f"profile starts: {self.resolve_topic_name(self.start_on)} "
+                                       f"after {time.monotonic() - self.waiting_since:.2f} s")
         self.msg.data = self.ref.value_rad(t - self.t_start)
         self.pub.publish(self.msg)
 
