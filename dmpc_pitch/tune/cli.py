@@ -204,6 +204,11 @@ def run(args) -> int:
         return 2
     finally:
         if pool is not None:
+            # the work is over (done or interrupted anywhere: in a gather, between two, in
+            # the optimiser): what the cluster's internals log while they stop is noise
+            from .scaleout import quiet_shutdown
+
+            quiet_shutdown()
             try:
                 pool.close()
             except Exception:        # noqa: BLE001 - closing after an interrupt: best effort

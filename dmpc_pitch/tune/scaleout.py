@@ -83,7 +83,7 @@ class DaskPool:
         try:
             return self.client.gather(futures)
         except KeyboardInterrupt:
-            _quiet_shutdown()            # Ctrl-C: no tracebacks from the cancelled gathers
+            quiet_shutdown()            # Ctrl-C: no tracebacks from the cancelled gathers
             self.client.cancel(futures)
             raise
         except BaseException:
@@ -121,8 +121,9 @@ class DaskPool:
         self.close()
 
 
-def _quiet_shutdown() -> None:
-    """Silence the loggers that report the cancelled internals of an interrupted gather."""
+def quiet_shutdown() -> None:
+    """Silence the loggers that report the cancelled internals of an interrupted gather or
+    of a cluster being stopped."""
     import logging
 
     for name in ("asyncio", "distributed", "tornado"):
