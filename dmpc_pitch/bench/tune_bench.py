@@ -8,7 +8,10 @@ and its linear stability (``tune.evaluate.run_chunk``), split into fixed chunks 
 - baseline: every chunk one after the other in this process (``tune.scaleout.InProcess``);
 - a local Dask cluster of 2 worker processes (one thread each, 127.0.0.1), the chunks as
   tasks; the cluster's start-up is timed apart and the workers are warmed up (package
-  imported) before the timed map.
+  imported) before the timed map;
+- the machine's own ceiling: 2 plain processes (no scheduler, no per-task traffic) each
+  running half of the chunks in one go. What two cores give two processes of this work
+  (shared caches and memory bandwidth, clock) bounds any scheduler's efficiency here.
 
 Figures: runs per second of each, the speed-up and the parallel efficiency
 (speed-up / workers; aim >= 80 %), whether the two give the same numbers to the bit, and the
@@ -49,6 +52,38 @@ def _time_map(pool, problem, params) -> tuple[float, dict]:
     return time.perf_counter() - t0, table
 
 
+def _run_half(fn, shared, items):
+    return [fn(shared, x) for x in items]
+
+
+class _TwoProcesses:
+    """A pool of 2 warmed-up plain processes, each given half of the items as one task."""
+
+    workers = 2
+
+    def __init__(self):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.ex = ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"))
+        list(self.ex.map(_warm, range(2)))
+
+    def map(self, fn, items, shared=None) -> list:
+        items = list(items)
+        half = (len(items) + 1) // 2
+        futs = [self.ex.submit(_run_half, fn, shared, part) for part in (items[:half], items[half:])]
+        return [r for f in futs for r in f.result()]
+
+    def close(self) -> None:
+        self.ex.shutdown()
+
+
+def _warm(_i) -> bool:
+    import dmpc_pitch.tune.evaluate  # noqa: F401
+
+    return True
+
+
 def run(args) -> int:
     from ..tune.scaleout import DaskPool, InProcess
     from ..tune.search import base_params
@@ -74,12 +109,23 @@ def run(args) -> int:
     speedup = rate_dask / rate_in
     eff = speedup / workers
     same = all(np.array_equal(table_in[k], table_dask[k], equal_nan=True) for k in table_in)
+    two = _TwoProcesses()
+    try:
+        t_two, table_two = _time_map(two, problem, params)
+    finally:
+        two.close()
+    eff_two = runs / t_two / rate_in / 2
+    same = same and all(np.array_equal(table_in[k], table_two[k], equal_nan=True) for k in table_in)
     load1 = os.getloadavg()
     print(f"  Dask, {workers} workers: {t_dask:7.2f} s  {rate_dask:8.1f} runs/s  (cluster start-up and "
           f"warm-up {t_start:.1f} s, not counted)")
+    print(f"  2 plain processes: {t_two:5.2f} s  {runs / t_two:8.1f} runs/s  (half the chunks each, "
+          "no scheduler: the machine's ceiling)")
     print(f"  speed-up {speedup:.2f}x, parallel efficiency {100 * eff:.0f} % (aim >= "
-          f"{100 * AIM_EFFICIENCY:.0f} %): {'met' if eff >= AIM_EFFICIENCY else 'NOT met'}")
-    print(f"  same results to the bit in process and on Dask: {'yes' if same else 'NO'}")
+          f"{100 * AIM_EFFICIENCY:.0f} %): {'met' if eff >= AIM_EFFICIENCY else 'NOT met'}; "
+          f"the 2 plain processes {100 * eff_two:.0f} %, so Dask reaches {100 * eff / eff_two:.0f} % "
+          "of what this machine gives two processes")
+    print(f"  same results to the bit in process, on Dask and in the 2 processes: {'yes' if same else 'NO'}")
     print("  projected wall time of 1 000 000 runs (measured per-worker rate x workers x measured "
           "efficiency):")
     for w in (1, 2, 4, 8, 16, 32, 64):

@@ -33,6 +33,7 @@ import numpy as np  # noqa: E402
 
 from ..core.params import ParameterError, range_text  # noqa: E402
 from .requirements import RequirementParams  # noqa: E402
+from .scaleout import quiet_on_sigint, quiet_shutdown  # noqa: E402
 from .search import SearchParams  # noqa: E402
 from .uncertainty import UncertaintyParams  # noqa: E402
 
@@ -193,9 +194,10 @@ def run(args) -> int:
     results, status = {}, 0
     pool = None
     try:
-        pool = open_pool(args.scheduler, args.workers, args.in_process)
-        progress(f"pool: {pool.description}")
-        status = _tune_all(pool, kinds, bases, unc, req, sp, progress, results)
+        with quiet_on_sigint():
+            pool = open_pool(args.scheduler, args.workers, args.in_process)
+            progress(f"pool: {pool.description}")
+            status = _tune_all(pool, kinds, bases, unc, req, sp, progress, results)
     except KeyboardInterrupt:
         status = 130
         progress("interrupted: writing what was found so far")
@@ -206,8 +208,6 @@ def run(args) -> int:
         if pool is not None:
             # the work is over (done or interrupted anywhere: in a gather, between two, in
             # the optimiser): what the cluster's internals log while they stop is noise
-            from .scaleout import quiet_shutdown
-
             quiet_shutdown()
             try:
                 pool.close()

@@ -42,6 +42,9 @@ class DaskPool:
     """Tasks on a Dask cluster (module doc); a context manager that stops what it started."""
 
     def __init__(self, scheduler: str | None = None, workers: int = 2, silence_logs: bool = True):
+        """``silence_logs``: the embedded workers log nothing below CRITICAL (a failing task
+        reaches this process as its exception; what they log is their own plumbing, e.g.
+        a heartbeat to a scheduler that is being stopped)."""
         import logging
 
         from distributed import Client, LocalCluster
@@ -65,7 +68,7 @@ class DaskPool:
             try:
                 self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                             host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                            silence_logs=logging.ERROR if silence_logs else logging.INFO)
+                                            silence_logs=logging.CRITICAL if silence_logs else logging.INFO)
             finally:
                 if main:
                     signal.signal(signal.SIGINT, old)
@@ -119,6 +122,33 @@ class DaskPool:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def quiet_on_sigint():
+    """A context manager: while it is active, SIGINT (Ctrl-C) first silences the loggers of
+    ``quiet_shutdown`` and then raises KeyboardInterrupt as usual. Distributed's own
+    interrupt handling can log a traceback at that moment (``sync.<locals>.cancel``: a
+    NameError inside distributed, seen under load), before any except clause runs."""
+    import contextlib
+    import signal
+    import threading
+
+    @contextlib.contextmanager
+    def active():
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def on_sigint(signum, frame):
+            quiet_shutdown()
+            signal.default_int_handler(signum, frame)
+
+        old = signal.signal(signal.SIGINT, on_sigint)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, old)
+    return active()
 
 
 def quiet_shutdown() -> None:
