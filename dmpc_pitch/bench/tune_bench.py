@@ -8,10 +8,15 @@ and its linear stability (``tune.evaluate.run_chunk``), split into fixed chunks 
 - baseline: every chunk one after the other in this process (``tune.scaleout.InProcess``);
 - a local Dask cluster of 2 worker processes (one thread each, 127.0.0.1), the chunks as
   tasks; the cluster's start-up is timed apart and the workers are warmed up (package
-  imported) before the timed map;
+  imported, then one untimed map of the same work) before the timed map;
 - the machine's own ceiling: 2 plain processes (no scheduler, no per-task traffic) each
   running half of the chunks in one go. What two cores give two processes of this work
   (shared caches and memory bandwidth, clock) bounds any scheduler's efficiency here.
+
+Every pool runs the work once untimed first: a fresh process pays one-time costs on its
+first runs (lazy imports, caches), which a long sweep pays once; the figures are the
+sustained rates. Then ``ROUNDS`` rounds, each timing the three one after the other (a
+drift of the shared machine hits all three alike); each figure is its best round.
 
 Figures: runs per second of each, the speed-up and the parallel efficiency
 (speed-up / workers; aim >= 80 %), whether the two give the same numbers to the bit, and the
@@ -29,6 +34,7 @@ import time
 import numpy as np
 
 CHUNK = 25
+ROUNDS = 3
 AIM_EFFICIENCY = 0.8
 
 
@@ -97,31 +103,42 @@ def run(args) -> int:
     print(f"  work: {runs} Monte Carlo runs x {duration:g} s (physics 400 Hz), chunks of {CHUNK} "
           f"({len(problem.chunks)} tasks); load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f} "
           f"on {os.cpu_count()} cores", flush=True)
-    t_in, table_in = _time_map(InProcess(), problem, params)
-    rate_in = runs / t_in
-    print(f"  in process:      {t_in:7.2f} s  {rate_in:8.1f} runs/s", flush=True)
     t0 = time.perf_counter()
-    with DaskPool(workers=workers) as pool:
-        pool.warm_up()
+    pools = {"in process": InProcess()}
+    try:
+        pools["Dask"] = DaskPool(workers=workers)
+        pools["Dask"].warm_up()
         t_start = time.perf_counter() - t0
-        t_dask, table_dask = _time_map(pool, problem, params)
-    rate_dask = runs / t_dask
+        pools["2 processes"] = _TwoProcesses()
+        for pool in pools.values():              # untimed: one-time costs of fresh processes
+            _time_map(pool, problem, params)
+        times: dict[str, list[float]] = {k: [] for k in pools}
+        tables = {}
+        for r in range(ROUNDS):                  # interleaved: a drift hits all three alike
+            for name, pool in pools.items():
+                t, tables[name] = _time_map(pool, problem, params)
+                times[name].append(t)
+            print(f"  round {r + 1}/{ROUNDS}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in times.items()),
+                  flush=True)
+    finally:
+        for pool in pools.values():
+            pool.close()
+    best = {k: min(v) for k, v in times.items()}
+    rate_in, rate_dask, rate_two = (runs / best[k] for k in ("in process", "Dask", "2 processes"))
     speedup = rate_dask / rate_in
     eff = speedup / workers
-    same = all(np.array_equal(table_in[k], table_dask[k], equal_nan=True) for k in table_in)
-    two = _TwoProcesses()
-    try:
-        t_two, table_two = _time_map(two, problem, params)
-    finally:
-        two.close()
-    eff_two = runs / t_two / rate_in / 2
-    same = same and all(np.array_equal(table_in[k], table_two[k], equal_nan=True) for k in table_in)
+    eff_two = rate_two / rate_in / 2
+    table_in = tables["in process"]
+    same = all(np.array_equal(table_in[k], tables[name][k], equal_nan=True)
+               for name in ("Dask", "2 processes") for k in table_in)
     load1 = os.getloadavg()
-    print(f"  Dask, {workers} workers: {t_dask:7.2f} s  {rate_dask:8.1f} runs/s  (cluster start-up and "
-          f"warm-up {t_start:.1f} s, not counted)")
-    print(f"  2 plain processes: {t_two:5.2f} s  {runs / t_two:8.1f} runs/s  (half the chunks each, "
-          "no scheduler: the machine's ceiling)")
-    print(f"  speed-up {speedup:.2f}x, parallel efficiency {100 * eff:.0f} % (aim >= "
+    print(f"  best of {ROUNDS} (the sustained rate of each; the spread is the machine's):")
+    print(f"  in process:        {best['in process']:6.2f} s  {rate_in:8.1f} runs/s")
+    print(f"  Dask, {workers} workers:   {best['Dask']:6.2f} s  {rate_dask:8.1f} runs/s  (cluster start-up "
+          f"and warm-up {t_start:.1f} s, not counted)")
+    print(f"  2 plain processes: {best['2 processes']:6.2f} s  {rate_two:8.1f} runs/s  (half the chunks "
+          "each, no scheduler: the machine's ceiling)")
+    print(f"  speed-up {speedup:.2f}x, parallel efficiency {100 * eff:.1f} % (aim >= "
           f"{100 * AIM_EFFICIENCY:.0f} %): {'met' if eff >= AIM_EFFICIENCY else 'NOT met'}; "
           f"the 2 plain processes {100 * eff_two:.0f} %, so Dask reaches {100 * eff / eff_two:.0f} % "
           "of what this machine gives two processes")
