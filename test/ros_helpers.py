@@ -340,9 +340,10 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
         assert rc == 0, f"plant exited with {rc}:\n{procs.output('plant')}"
         wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n_imu, 60.0,
                  f"{n} commands and {n_imu} Imu samples")
-        with contextlib.suppress(AssertionError):     # best effort: what has arrived is a prefix
-            wait_for(lambda: obs.count("/pitch/true") >= n_true, 10.0, "the true pitch")
-        time.sleep(0.2)
+        # the plant waits (up to plant_node.ACK_WAIT_S) until every reader acknowledged its
+        # last state; a reader slower still gets a prefix (asserted by the callers)
+        with contextlib.suppress(AssertionError):
+            wait_for(lambda: obs.count("/pitch/true") >= n_true, 120.0, "the true pitch")
         true = np.array([m.data for m in obs.messages("/pitch/true")])
         imus = obs.messages(imu_topic)
         cmds = np.array([m.data for m in obs.messages("/fin/command")])

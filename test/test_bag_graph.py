@@ -91,7 +91,8 @@ def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
     recorder's start record), analysed like the intact prefix it holds: no missed ticks,
     commands at their sample times (equal to the offline loop), the re-run pairs every
     sample it has."""
-    from dmpc_pitch.analysis.rerun import rerun
+    from dmpc_pitch.analysis.log import LogError
+    from dmpc_pitch.analysis.rerun import recorded_controller, rerun
     from dmpc_pitch.bag.repair import finish
 
     cut = tmp_path / "cut.mcap"
@@ -106,7 +107,10 @@ def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
     k = np.rint(t / 0.01).astype(int)
     assert t.size > 50 and np.max(np.abs(u - off.command_rad[k])) < 1e-12
     assert intact["recording"]["recorder"]["clock"] == "sim"
-    numbers, _ = rerun(fixed)
+    if recorded_controller(fixed) is None:    # the cut kept no /diagnostics report naming the law
+        with pytest.raises(LogError, match="give --controller"):
+            rerun(fixed)
+    numbers, _ = rerun(fixed, controller="compensator")
     # the cut may fall after the last samples and before their commands: in lockstep the
     # physics runs up to Td (1.5 ticks) ahead, so at most the last two have none in the file
     assert 0 <= numbers["samples"] - numbers["paired"] <= 2, numbers

@@ -78,7 +78,11 @@ def rerun(path: Path | str, controller: str | None = None, config: list[str] | N
     ref_topic, cmd_topic = reference.partition(":")[0], command.partition(":")[0]
     log = read_log(path, {imu: (), ref_topic: (), cmd_topic: (), "/pitch/true": ()})
     guessed = recorded_controller(path)
-    controller = controller or guessed or "dmpc"
+    controller = controller or guessed
+    if controller is None:       # re-running the other law would "differ" by whole commands
+        raise LogError(f"{path.name}: cannot tell which controller flew it (no /diagnostics report "
+                       "in it, e.g. a recording cut before the first one): give --controller dmpc "
+                       "or --controller compensator")
     if controller not in CONTROLLER_NODE:
         raise LogError(f"controller = {controller!r}: expected 'dmpc' or 'compensator'")
     law, sc = build(controller, config, dict(params or {}))

@@ -73,8 +73,10 @@ def graph_run(kind: str, real_time: bool, duration_s: float, work: Path) -> tupl
 
     tag = f"{kind}_{'real' if real_time else 'sim'}"
     rec = work / tag
+    stats = work / f"{tag}_stats"
     args = ["--controller", kind, "--config", f"{kind}_tuned.yaml", "--duration", str(duration_s),
-            "--record", str(rec), "--quiet", "--real-time" if real_time else "--sim-time"]
+            "--record", str(rec), "--quiet", "--real-time" if real_time else "--sim-time",
+            "--stats-dir", str(stats)]
     rc, out, _ = run_graph(args, work / f"{tag}_logs", timeout_s=duration_s * 10 + 120)
     files = sorted(rec.glob("*.mcap"))
     if rc != 0 or len(files) != 1:
@@ -82,8 +84,23 @@ def graph_run(kind: str, real_time: bool, duration_s: float, work: Path) -> tupl
     _, sc, (tb, yb) = predicted(kind, duration_s)
     got, (t, y) = recorded(files[0], sc, real_time)
     inside = t <= tb[-1]
-    got["max_diff_rad"] = float(np.max(np.abs(y[inside] - np.interp(t[inside], tb, yb))))
+    diff = np.abs(y[inside] - np.interp(t[inside], tb, yb))
+    got["max_diff_rad"], got["max_diff_at_s"] = float(diff.max()), float(t[inside][np.argmax(diff)])
+    got["controller"] = _controller_counts(stats)
     return got, ""
+
+
+def _controller_counts(stats_dir: Path) -> dict:
+    """What the controller's stats say about the run: watchdog trips, held ticks (a sample
+    late or missing), commands published a period or more after their sample."""
+    import json
+
+    for p in sorted(stats_dir.glob("*.json")):
+        c = json.loads(p.read_text()).get("counters", {})
+        if "supervisor_law_ticks" in c:
+            return dict(trips=int(c.get("supervisor_watchdog_trips", 0)),
+                        held=int(c.get("supervisor_held_ticks", 0)), late=int(c.get("late_publish", 0)))
+    return {}
 
 
 def run(args) -> int:
@@ -109,8 +126,9 @@ def run(args) -> int:
     load1 = os.getloadavg()
     print("")
     print("  | design | clock | rise [s] graph / batch | settling [s] graph / batch | "
-          "overshoot [%] graph / batch | within 1 % | max pitch difference [% of the step] |")
-    print("  | --- | --- | --- | --- | --- | --- | --- |")
+          "overshoot [%] graph / batch | within 1 % | max pitch difference [% of the step] (at t) | "
+          "controller: watchdog trips / held ticks / late commands |")
+    print("  | --- | --- | --- | --- | --- | --- | --- | --- |")
     for kind, clock, want, got in rows:
         cells, ok = [], True
         for k in KEYS:
@@ -120,8 +138,10 @@ def run(args) -> int:
             cells.append(f"{g:.4g} / {w:.4g} ({rel * 100:+.2f} %)".replace("+", "") if np.isfinite(rel)
                          else f"{g} / {w}")
         amp = abs(sc_amp[kind])
+        cc = got["controller"]
         print(f"  | {kind} tuned | {clock} | " + " | ".join(cells) + f" | {'yes' if ok else 'NO'} | "
-              f"{got['max_diff_rad'] / amp * 100:.3g} |")
+              f"{got['max_diff_rad'] / amp * 100:.3g} ({got['max_diff_at_s']:.2f} s) | "
+              f"{cc.get('trips', '-')} / {cc.get('held', '-')} / {cc.get('late', '-')} |")
     print(f"\n  load average before {load0[0]:.2f}, after {load1[0]:.2f} (1 min)")
     if not failed:
         shutil.rmtree(work, ignore_errors=True)

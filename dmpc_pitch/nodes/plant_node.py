@@ -35,6 +35,8 @@ from .base import GraphNode, publisher_qos, run
 
 #: clock time after which the run counts as warmed up (stats: steady_speed)
 WARM_UP_NS = 1_000_000_000
+#: end of run: longest wait for the readers to acknowledge the last states [s]
+ACK_WAIT_S = 10.0
 
 
 class PlantNode(GraphNode):
@@ -188,8 +190,10 @@ class PlantNode(GraphNode):
         speed = f", {elapsed_ns * 1e-9 / wall:.2f}x real time" if self.sim and wall > 0 else ""
         self.get_logger().info(f"end of run at t = {elapsed_ns * 1e-9:.3f} s ({wall:.2f} s wall{speed})")
 
+        # every reader gets the last states before the plant goes (a slow observer on a busy
+        # machine took more than 2 s to acknowledge a 1000 Hz stream); bounded for a dead one
         for pub in (self.pub_pitch, self.pub_rate):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+            pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S))
         self.finish(0)
 
 
