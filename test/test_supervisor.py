@@ -125,6 +125,27 @@ def test_waiting_for_first_sample_gives_safe_value_after_deadline():
     np.testing.assert_allclose(u, [0.015, 0.01, 0.005, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], atol=1e-12)
 
 
+@pytest.mark.parametrize("kind", ["dmpc", "compensator"])
+def test_start_after_the_start_up_timeout_is_a_clean_start(kind):
+    """Telemetry later than startup_timeout_s (a loop that closes slowly): the fins went from
+    rest to the safe value, the law never ran; its first valid sample starts it as if the
+    timeout had not fired (the same commands: not slewed like a recovery)."""
+    late = Supervisor(build_law(kind, 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
+    clean = Supervisor(build_law(kind, 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=100.0))
+    for sup in (late, clean):
+        sup.on_timer(0)
+        assert sup.on_timer(60 * TS_NS) == (0.0 if sup is late else None)
+        sup.set_reference(0.1)
+    u = {id(sup): [] for sup in (late, clean)}
+    for k in range(61, 161):
+        t = k * TS_NS
+        for sup in (late, clean):
+            u[id(sup)].append(sup.on_imu(sample(t, pitch=0.001 * (k - 61)), t))
+    assert late.state == RUNNING and late.counts["recoveries"] == 0
+    np.testing.assert_array_equal(u[id(late)], u[id(clean)])
+    assert any("start-up timeout had given" in text for _, text in late.take_events())
+
+
 def test_safe_value_outside_the_fin_limit_is_refused():
     with pytest.raises(ParameterError, match="safe_command_rad"):
         Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(safe_command_rad=0.06))

@@ -24,6 +24,10 @@
   last published value at most ``recovery_slew_rad_s`` per second of stamp time until it
   meets the law's command ("no jump": |u(k) - u(k-1)| <= recovery_slew_rad_s * dt_k on
   every sample of the recovery). The DMPC's models see the applied (slewed) input.
+- Start-up: before the first valid sample the law waits ``startup_timeout_s``, then the
+  safe command is given; the first valid sample after that starts the law as without
+  the timeout (models at the safe command's equilibrium, not slewed), unless a take-over
+  position was given (then it is a recovery, slewed).
 - A change of the telemetry's time base (a resync: a restarted source, a replay) restarts
   the tick grid and re-initialises the law like a recovery (slewed, no jump).
 - One command per law tick at most: a refused sample gives none (the watchdog gives the
@@ -120,6 +124,7 @@ class Supervisor:
         self.state = WAITING
         self.u_rad: float | None = None          # last command given out
         self._safe_given = False                  # a safe command was given since the law ran
+        self._held_from_rest = False              # start-up timeout: fins at the safe value from rest
         self._rate_low = False                    # FAILSAFE because the telemetry rate is too low
         self._ref_in = 0.0
         self._ref: float | None = None
@@ -319,6 +324,8 @@ class Supervisor:
             if self.u_rad is not None:             # from a take-over position, slewed
                 step = self.p.recovery_slew_rad_s * self.Ts_ns * 1e-9
                 safe = self.u_rad + max(-step, min(step, safe - self.u_rad))
+            elif not self._safe_given:
+                self._held_from_rest = True
             if not self._safe_given:
                 self._event(ERROR, f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
                                    f"(safety.startup_timeout_s): fins at the safe value")
@@ -374,7 +381,19 @@ class Supervisor:
     def _control(self, s: TelemetrySample, n: int) -> float:
         """Law ticks: n - 1 held (the models advance with the last command), then this one."""
         fresh = False
-        if self._safe_given:                                       # back from a safe command
+        if self._safe_given and self.state == WAITING and self._held_from_rest:
+            # never ran, fins sent from rest to the safe value by the start-up timeout: a start
+            # like one without it (models at the safe value's equilibrium, not slewed)
+            self.law.restart(self.p.safe_command_rad, s.pitch_rad, s.rate_rad_s)
+            self._ref = None
+            self.state, self._safe_given, fresh = RUNNING, False, True
+            if not self.lockstep:
+                self._restart_grid()
+                self._advance_grid(s.t_ns, 1)
+                n = self.ticks_done = 1
+            self._event(OK, "first valid sample: running (from the safe value the start-up "
+                            "timeout had given)")
+        elif self._safe_given:                                     # back from a safe command
             was = self.state
             self._reinit(s)
             self.state, self._safe_given, fresh = RECOVERING, False, True
