@@ -85,7 +85,8 @@ class ReferenceRunParams(Params):
     start_on: str = spec("imu", "", "docs/architecture.md",
                          "real time: the profile's t = 0 is the first message on this topic (the "
                          "first Imu: the simulated plant flies only once the loop is closed, real "
-                         "telemetry starts the profile with the data); '': the node's first tick")
+                         "telemetry starts the profile with the data); one of the loop's topics, or '': "
+                         "the node's first tick")
     start_timeout_s: float = spec(10.0, "s", "docs/architecture.md",
                                   "real time: start anyway after this long without it, with a warning",
                                   lo=0.0)

@@ -55,23 +55,20 @@ class ReferenceNode(GraphNode):
             self.start_on, self.start_timeout_s = run_p.start_on, run_p.start_timeout_s
             self.start_sub, self.start_heard = None, not self.start_on
             self.waiting_since = time.monotonic()
-            self.subscribe_start()
+            if self.start_on:
+                # made here, never from a callback: an entity made while the EventsExecutor
+                # spins left it spinning without sleep (a whole core, seen at SCHED_FIFO)
+                name = self.resolve_topic_name(self.start_on)
+                msgtype = LOOP_TOPICS.get(name)
+                if msgtype is None:
+                    raise ValueError(f"start_on = {self.start_on!r} (resolved {name}): expected one of "
+                                     f"the loop's topics ({', '.join(sorted(LOOP_TOPICS))}) or ''")
+                self.start_sub = self.create_subscription(
+                    message_class(msgtype), self.start_on, self.on_start,
+                    subscriber_qos(False, 1, sensor_data=True), raw=True)
             self.timer = self.aligned_timer(self.Ts_ns, self.on_timer)
 
     # -- real time: when the profile starts ---------------------------------------------
-    def subscribe_start(self) -> None:
-        """Subscribe ``start_on`` (best effort: matches any publisher) once its type is
-        known: from the loop's table, else from the graph (looked at every tick)."""
-        if self.start_heard or self.start_sub is not None:
-            return
-        name = self.resolve_topic_name(self.start_on)
-        msgtype = LOOP_TOPICS.get(name)
-        if msgtype is None:
-            msgtype = dict(self.get_topic_names_and_types()).get(name, [None])[0]
-            if msgtype is None:
-                return
-        self.start_sub = self.create_subscription(message_class(msgtype), self.start_on, self.on_start,
-                                                  subscriber_qos(False, 1, sensor_data=True), raw=True)
 
     def on_start(self, _data: bytes) -> None:
         self.start_heard = True
@@ -81,7 +78,6 @@ class ReferenceNode(GraphNode):
             return True
         waited = time.monotonic() - self.waiting_since
         if waited < self.start_timeout_s:
-            self.subscribe_start()
             return False
         self.get_logger().warning(f"no message on {self.resolve_topic_name(self.start_on)} after "
                                   f"{waited:.1f} s: the profile starts now (start_on:='' starts at once)")
