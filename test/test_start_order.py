@@ -137,8 +137,11 @@ def test_real_time_reference_profile_starts_at_the_first_imu(procs, peer_factory
     imu = peer.publisher(Imu, "/imu")
     peer.wait(lambda: imu.get_subscription_count() >= 1, "the reference's start subscription")
     t_pub = time.time_ns()
-    imu.publish(Imu())
-    peer.wait(lambda: "/pitch/reference" in peer.first, "the first reference")
+
+    def streamed() -> bool:          # an Imu stream, as a driver sends: the start subscription
+        imu.publish(Imu())           # is best effort, a single sample may be lost at the match
+        return "/pitch/reference" in peer.first
+    peer.wait(streamed, "the first reference")
     sent, seq, msg = peer.first["/pitch/reference"]
     assert seq == 1 and sent >= t_pub and msg.data == pytest.approx(0.1)      # w(0): the nominal step
     assert "profile starts: /imu after" in procs.wait_line("reference", r"profile starts")
