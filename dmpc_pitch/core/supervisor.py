@@ -378,6 +378,16 @@ class Supervisor:
             u = math.nan
         return u if math.isfinite(u) else None
 
+    def _restart_from(self, s: TelemetrySample, state: str, n: int) -> int:
+        """After the law's restart: ``state``, and (real time) the tick grid from this sample;
+        the number of ticks this sample completes."""
+        self.state, self._safe_given = state, False
+        if not self.lockstep:
+            self._restart_grid()
+            self._advance_grid(s.t_ns, 1)
+            n = self.ticks_done = 1
+        return n
+
     def _control(self, s: TelemetrySample, n: int) -> float:
         """Law ticks: n - 1 held (the models advance with the last command), then this one."""
         fresh = False
@@ -386,21 +396,13 @@ class Supervisor:
             # like one without it (models at the safe value's equilibrium, not slewed)
             self.law.restart(self.p.safe_command_rad, s.pitch_rad, s.rate_rad_s)
             self._ref = None
-            self.state, self._safe_given, fresh = RUNNING, False, True
-            if not self.lockstep:
-                self._restart_grid()
-                self._advance_grid(s.t_ns, 1)
-                n = self.ticks_done = 1
+            n, fresh = self._restart_from(s, RUNNING, n), True
             self._event(OK, "first valid sample: running (from the safe value the start-up "
                             "timeout had given)")
         elif self._safe_given:                                     # back from a safe command
             was = self.state
             self._reinit(s)
-            self.state, self._safe_given, fresh = RECOVERING, False, True
-            if not self.lockstep:
-                self._restart_grid()
-                self._advance_grid(s.t_ns, 1)
-                n = self.ticks_done = 1
+            n, fresh = self._restart_from(s, RECOVERING, n), True
             self._event(WARN, "valid telemetry again: recovering, command slewed from the safe value"
                         if was != WAITING else "first valid sample: starting from the held fin position")
         elif self.state == WAITING:
