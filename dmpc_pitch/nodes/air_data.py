@@ -8,12 +8,18 @@ controller takes it (docs/envelope.md, docs/topics.md).
 
 Both names are relative (a namespace or ``-r air_data/airspeed:=/my/tas`` moves them). A
 real stack has the airspeed from its air-data computer and the density from static
-pressure and temperature (rho = p / (R T)); remap those topics onto these. Float64 has no
-header, so the controller stamps each sample with its own clock at arrival (sim time:
-/clock); the staleness, hold and fall-back rules of ``core.scheduling`` run on those
-stamps. The plant publishes both at every law tick (t_k, before the pitch and rate, so
-that in sim time they come before that tick's Imu) when it flies a profile; a controller
-subscribes when its law is scheduled. The controller's /diagnostics array gets a second
+pressure and temperature (rho = p / (R T)); remap those topics onto these. The plant
+publishes both at every law tick t_k (before that tick's pitch and rate) when it flies a
+profile; a controller subscribes when its law is scheduled. Float64 has no header, so:
+
+- real time: the controller stamps each sample with its own clock at arrival; the
+  staleness, hold and fall-back rules of ``core.scheduling`` run on those stamps;
+- sim time: the k-th sample is the condition of t_k (a counted stream,
+  ``timing.lockstep``), stamped t_k and given to the law with tick k, which waits for it
+  as for its reference; so the graph flies exactly the offline loop, however late a
+  sample is delivered. With no publisher on the topics (a plant without a profile) the
+  controller stops waiting (``AirDataWait``) and takes samples as in real time.
+ The controller's /diagnostics array gets a second
 status, "<node>: flight condition", with the monitor's state and counters.
 """
 
@@ -54,24 +60,47 @@ class AirDataPublisher:
 
 
 class AirDataSubscriber:
-    """The controller's side: samples to the law's ``FlightConditionMonitor``, stamped at arrival."""
+    """The controller's side: samples to the law's ``FlightConditionMonitor``.
 
-    def __init__(self, node, monitor, qos):
+    Real time (``pairing`` None, or its ``air_data`` off): stamped at arrival. Sim time:
+    counted into ``pairing`` (``timing.lockstep.SamplePairing``), ``then()`` runs the ticks
+    that were waiting; the node gives tick k's pair to ``feed``.
+    """
+
+    def __init__(self, node, monitor, qos, pairing=None, then=None):
         self.node, self.monitor = node, monitor
+        self.pairing, self.then = pairing, then
         self.sub_v = node.create_subscription(Float64, AIRSPEED_TOPIC, self.on_airspeed, qos)
         self.sub_rho = node.create_subscription(Float64, DENSITY_TOPIC, self.on_density, qos)
 
     @classmethod
-    def for_law(cls, node, law, qos):
+    def for_law(cls, node, law, qos, pairing=None, then=None):
         """One if ``law`` is scheduled (has a flight-condition monitor), else None."""
         monitor = getattr(law, "flight", None)
-        return cls(node, monitor, qos) if monitor is not None else None
+        return cls(node, monitor, qos, pairing, then) if monitor is not None else None
 
     def on_airspeed(self, msg: Float64) -> None:
-        self.monitor.airspeed(self.node.now_ns(), msg.data)
+        if self.pairing is not None and self.pairing.air_data:
+            self.pairing.add_airspeed(msg.data)
+            self.then()
+        else:
+            self.monitor.airspeed(self.node.now_ns(), msg.data)
 
     def on_density(self, msg: Float64) -> None:
-        self.monitor.density(self.node.now_ns(), msg.data)
+        if self.pairing is not None and self.pairing.air_data:
+            self.pairing.add_density(msg.data)
+            self.then()
+        else:
+            self.monitor.density(self.node.now_ns(), msg.data)
+
+    def feed(self, t_ns: int, airspeed_m_s: float, density_kg_m3: float) -> None:
+        """Sim time: tick ``t_ns``'s pair (the monitor's rules still refuse bad values)."""
+        self.monitor.airspeed(t_ns, airspeed_m_s)
+        self.monitor.density(t_ns, density_kg_m3)
+
+    def publisher_count(self) -> int:
+        """Publishers matched on both topics (the fewer)."""
+        return min(self.sub_v.get_publisher_count(), self.sub_rho.get_publisher_count())
 
     def status(self, name: str) -> DiagnosticStatus:
         """The monitor's state and counters; WARN unless scheduled on fresh data."""
@@ -87,3 +116,32 @@ class AirDataSubscriber:
         st.values = [KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                      for k, v in values.items()]
         return st
+
+
+class AirDataWait:
+    """Sim time: whether a scheduled controller still waits for the counted flight condition.
+
+    It waits while a publisher of it is matched or may still be discovered: it gives up
+    when none has matched ``wait_s`` after the start, or ``absent_s`` after the loop's
+    clock publisher (the plant) was seen without one (a plant that flies no profile).
+    ``poll(now_s, clock_seen, publishers, samples)`` -> 'wait', 'done' (samples come) or
+    'give_up'.
+    """
+
+    def __init__(self, start_s: float, wait_s: float = 10.0, absent_s: float = 2.0):
+        self.start_s, self.wait_s, self.absent_s = start_s, wait_s, absent_s
+        self.clock_since = None
+
+    def poll(self, now_s: float, clock_seen: bool, publishers: int, samples: int) -> str:
+        if samples:
+            return "done"
+        if publishers:
+            self.clock_since = None
+            return "wait"
+        if clock_seen and self.clock_since is None:
+            self.clock_since = now_s
+        if now_s - self.start_s >= self.wait_s:
+            return "give_up"
+        if self.clock_since is not None and now_s - self.clock_since >= self.absent_s:
+            return "give_up"
+        return "wait"

@@ -11,8 +11,9 @@ command when no valid Imu came for ``safety.watchdog_periods`` periods. Health g
 /diagnostics every ``safety.diagnostics_period_s``; the Supervisor's state changes are
 logged once each, refusals at most once a second with what was received and expected.
 
-- sim-time: the reference for law tick k is the k-th reference message
-  (``timing.lockstep.SamplePairing``); exactly one command is published per law tick
+- sim-time: the reference for law tick k is the k-th reference message, and for a
+  scheduled law the flight condition the k-th air-data pair (``timing.lockstep.SamplePairing``,
+  ``air_data``); exactly one command is published per law tick
   (ticks a sample completes late, or a refused sample's, get the held command), so the
   actuator's k-th command is u(k).
 - real time: the latest reference received is used; at most one command per law tick
@@ -29,9 +30,10 @@ from std_msgs.msg import Float64
 
 from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
+from ..config.topics import TOPICS
 from ..core.supervisor import ERROR, WARN, Supervisor
 from ..timing.lockstep import SamplePairing
-from .air_data import AirDataSubscriber
+from .air_data import AirDataSubscriber, AirDataWait
 from .base import GraphNode, publisher_qos, subscriber_qos
 from .msgs import diagnostic_array, imu_sample_from_cdr
 
@@ -50,9 +52,14 @@ class PitchControlNode(GraphNode):
         # serialized: read straight from the bytes (msgs.imu_sample_from_cdr)
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True, raw=True)
         self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
+        scheduled = getattr(self.law, "flight", None) is not None
+        self.pairing = SamplePairing(self._tick_index, air_data=self.sim and scheduled)
         self.air_data = AirDataSubscriber.for_law(self, self.law,
-                                                  subscriber_qos(self.sim, self.runtime.queue_depth))
-        self.pairing = SamplePairing(self._tick_index)
+                                                  subscriber_qos(self.sim, self.runtime.queue_depth),
+                                                  self.pairing if self.sim else None, self.run_ready)
+        if self.pairing.air_data:      # made here, never from a callback (EventsExecutor)
+            self.air_wait = AirDataWait(time.monotonic())
+            self.air_timer = self.create_timer(0.25, self.check_air_data, clock=self.wall)
         self.command_rad = 0.0
         self.last_arrival_ns = None
         self.sub_fins = None
@@ -119,11 +126,32 @@ class PitchControlNode(GraphNode):
         return None if t is None else t // self.Ts_ns
 
     def run_ready(self) -> None:
-        """sim-time: every sample whose tick's reference is in, in order."""
-        for tel, ref in self.pairing.ready():
+        """sim-time: every sample whose tick's inputs are in, in order."""
+        for tel, ref, air in self.pairing.ready():
             if ref is not None:
                 self.sup.set_reference(ref)
+            if air is not None:
+                k, V, rho = air
+                self.air_data.feed(k * self.Ts_ns, V, rho)
             self.compute(tel, False)
+
+    def check_air_data(self) -> None:
+        """sim-time, scheduled law: stop waiting for a flight condition nobody publishes."""
+        p = self.pairing
+        verdict = "done" if not p.air_data else self.air_wait.poll(
+            time.monotonic(), self.count_publishers(TOPICS["clock"].name) > 0,
+            self.air_data.publisher_count(), p.n_airspeed + p.n_density)
+        if verdict == "wait":
+            return
+        self.air_timer.cancel()
+        if verdict == "give_up":
+            waited = time.monotonic() - self.air_wait.start_s
+            self.get_logger().warning(
+                f"no publisher on {self.air_data.sub_v.topic_name} after {waited:.1f} s: the flight "
+                "condition is taken as it arrives (stamped on arrival); until then the law flies "
+                "its design point")
+            p.stop_air_data()
+            self.run_ready()
 
     # -- the law -------------------------------------------------------------------------
     def compute(self, tel, live: bool) -> None:

@@ -9,6 +9,8 @@ message is"): the i-th message of a counted stream stands for t_i = (i + offset)
     /fin/deflection        dt       1        actuator -> plant (the i-th is delta_a(t_(i+1)))
     /fin/command           Ts       0        controller -> actuator (the k-th is u(k))
     /pitch/reference       Ts       0        reference -> controller (the k-th is w(t_k))
+    air_data/airspeed,     Ts       0        plant (flying a profile) -> scheduled controller
+      air_data/density                       (the k-th is V(t_k), rho(t_k))
 
 Reliable, transient-local topics lose nothing, so counting is exact. The analysis reads
 recordings with the same table (``STREAMS``).
@@ -74,39 +76,64 @@ class ActuatorGate:
 
 class SamplePairing:
     """The sim-time controller's input order: Imu samples in stamp order, each paired with
-    the reference of the law tick it completes.
+    the reference (and, for a scheduled law, the flight condition) of the law tick it
+    completes.
 
     ``tick_of(stamp_ns)`` says which tick a sample would complete (None: none, it only
     feeds the telemetry filter). A sample that completes tick k waits until the k-th
-    reference is in; the samples after it wait behind it, so the order is kept.
+    reference is in and, while ``air_data`` is set, the k-th airspeed and density; the
+    samples after it wait behind it, so the order is kept. ``stop_air_data()`` stops
+    waiting for the flight condition (no publisher: the law flies as in real time).
     """
 
-    def __init__(self, tick_of: Callable[[int], int | None]):
+    def __init__(self, tick_of: Callable[[int], int | None], air_data: bool = False):
         self.tick_of = tick_of
         self.samples: deque = deque()        # (stamp_ns, sample) in arrival order
         self.refs: dict[int, float] = {}     # k -> w(t_k)
         self.n_refs = 0                      # the k-th reference received is w(t_k)
+        self.air_data = bool(air_data)
+        self.airspeed: dict[int, float] = {}     # k -> V(t_k) [m/s]
+        self.density: dict[int, float] = {}      # k -> rho(t_k) [kg/m^3]
+        self.n_airspeed = self.n_density = 0
 
     def add_reference(self, value_rad: float) -> None:
         self.refs[self.n_refs] = value_rad
         self.n_refs += 1
 
+    def add_airspeed(self, value_m_s: float) -> None:
+        self.airspeed[self.n_airspeed] = value_m_s
+        self.n_airspeed += 1
+
+    def add_density(self, value_kg_m3: float) -> None:
+        self.density[self.n_density] = value_kg_m3
+        self.n_density += 1
+
+    def stop_air_data(self) -> None:
+        self.air_data = False
+        self.airspeed.clear()
+        self.density.clear()
+
     def add_sample(self, stamp_ns: int, sample) -> None:
         self.samples.append((stamp_ns, sample))
 
-    def ready(self) -> Iterator[tuple[object, float | None]]:
-        """(sample, reference or None) in order while their references are in; a reference
-        is handed out once, with the sample of its tick."""
+    def _in(self, k: int) -> bool:
+        return k in self.refs and (not self.air_data or (k in self.airspeed and k in self.density))
+
+    def ready(self) -> Iterator[tuple[object, float | None, tuple[int, float, float] | None]]:
+        """(sample, reference or None, (k, V, rho) or None) in order while their inputs are
+        in; a tick's inputs are handed out once, with the sample of its tick."""
         while self.samples:
             stamp, sample = self.samples[0]
             k = self.tick_of(stamp)
             if k is None:
                 self.samples.popleft()
-                yield sample, None
+                yield sample, None, None
                 continue
-            if k not in self.refs:
+            if not self._in(k):
                 return
             self.samples.popleft()
-            for old in [j for j in self.refs if j < k]:     # ticks held without a sample
-                del self.refs[old]
-            yield sample, self.refs.pop(k)
+            for d in (self.refs, self.airspeed, self.density):
+                for old in [j for j in d if j < k]:     # ticks held without a sample
+                    del d[old]
+            air = (k, self.airspeed.pop(k), self.density.pop(k)) if self.air_data else None
+            yield sample, self.refs.pop(k), air
