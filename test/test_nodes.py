@@ -264,7 +264,10 @@ def test_nodes_stop_on_sigint_while_the_loop_runs(procs, executor, mode):  # noq
         os.killpg(procs.group.procs[n].popen.pid, signal.SIGINT)
     codes = {n: procs.wait_exit(n, SIGINT_WAIT_S) for n in nodes}
     outputs = {n: procs.output(n) for n in nodes}
-    assert codes == dict.fromkeys(nodes, 0), {n: outputs[n][-800:] for n in nodes}
+    # a node whose teardown hangs dumps every thread's stack and exits 1 (nodes/base.py):
+    # the whole output of each such node, as text, so that the stack is in the report
+    assert codes == dict.fromkeys(nodes, 0), "\n".join(
+        f"--- {n} exited {c}:\n{outputs[n]}" for n, c in codes.items() if c != 0)
     # (an ERROR line of the supervisor, e.g. the start-up timeout on a loaded machine, is a
     # state change it reports on purpose; a traceback or a FATAL from a callback is not)
     noisy = {n: o[-800:] for n, o in outputs.items() if re.search(r"Traceback|FATAL", o)}

@@ -9,7 +9,7 @@ import pytest
 from dmpc_pitch.config.scenario import Scenario
 from dmpc_pitch.core.params import TimingParams
 from dmpc_pitch.tune.requirements import RequirementParams
-from dmpc_pitch.tune.scaleout import DaskPool, InProcess
+from dmpc_pitch.tune.scaleout import LEAN_WORKER_CONFIG, DaskPool, InProcess
 from dmpc_pitch.tune.search import SearchParams, base_params, make_problem, tune_controller, verify
 from dmpc_pitch.tune.uncertainty import UncertaintyParams, sample_set
 
@@ -30,6 +30,15 @@ def test_cluster_is_local_on_loopback(pool):
     assert len(info["workers"]) == 2 and all(a.startswith("tcp://127.0.0.1:") for a in info["workers"])
     assert all(w["nthreads"] == 1 for w in info["workers"].values())
     assert pool.cluster.scheduler.http_server.address == "127.0.0.1"
+
+
+def test_embedded_workers_run_lean(pool):
+    """The workers got the lean configuration (no statistical profiler on the work's thread)."""
+    import dask
+
+    for key, value in LEAN_WORKER_CONFIG.items():
+        assert set(pool.client.run(dask.config.get, key).values()) == {value}, key
+    assert dask.config.get("distributed.worker.profile.enabled") is True     # this process: untouched
 
 
 @pytest.mark.parametrize("kind", ["dmpc", "compensator"])

@@ -18,6 +18,13 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 
+#: the embedded workers' own monitoring that competes with the work for the GIL, off: the
+#: statistical profiler samples the computing thread's stack every 10 ms, and the memory
+#: monitor polls every 100 ms (here every second; the memory limits stay in force). An
+#: existing cluster keeps its own settings.
+LEAN_WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                      "distributed.worker.memory.monitor-interval": "1s"}
+
 
 class InProcess:
     """Runs every task in this process, in order."""
@@ -41,12 +48,15 @@ class InProcess:
 class DaskPool:
     """Tasks on a Dask cluster (module doc); a context manager that stops what it started."""
 
-    def __init__(self, scheduler: str | None = None, workers: int = 2, silence_logs: bool = True):
+    def __init__(self, scheduler: str | None = None, workers: int = 2, silence_logs: bool = True,
+                 lean: bool = True):
         """``silence_logs``: the embedded workers log nothing below CRITICAL (a failing task
         reaches this process as its exception; what they log is their own plumbing, e.g.
-        a heartbeat to a scheduler that is being stopped)."""
+        a heartbeat to a scheduler that is being stopped). ``lean``: the embedded workers
+        run with ``LEAN_WORKER_CONFIG``."""
         import logging
 
+        import dask
         from distributed import Client, LocalCluster
 
         self.cluster = None
@@ -66,14 +76,18 @@ class DaskPool:
             main = threading.current_thread() is threading.main_thread()
             old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
             try:
-                self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                            host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                            silence_logs=logging.CRITICAL if silence_logs else logging.INFO)
+                # the nannies hand the configuration of this moment to their workers
+                level = logging.CRITICAL if silence_logs else logging.INFO
+                with dask.config.set(LEAN_WORKER_CONFIG if lean else {}):
+                    self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                                                processes=True, host="127.0.0.1",
+                                                dashboard_address="127.0.0.1:0", silence_logs=level)
             finally:
                 if main:
                     signal.signal(signal.SIGINT, old)
             self.client = Client(self.cluster)
             self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
+            self.lean = bool(lean)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         self._shared = (None, None)          # (object, its future on the cluster)
 
