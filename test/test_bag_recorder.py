@@ -74,7 +74,10 @@ def publish_main(argv):
         if k == early:
             if early:
                 Path(out + ".early").touch()
-            while any(p.get_subscription_count() == 0 for p in pubs.values()):
+            # the recorder's subscriptions matched; in sim time /clock has two readers there,
+            # its TimeSource's (matched at once) and the recording one (which may come later)
+            need = {t: 2 if t == "/clock" else 1 for t in pubs}
+            while any(p.get_subscription_count() < need[t] for t, p in pubs.items()):
                 rclpy.spin_once(node, timeout_sec=0.05)
             t0 = time.perf_counter() - k / rate if rate > 0 else 0.0
         t_ns = 5_000_000_000 + k * 10_000_000
