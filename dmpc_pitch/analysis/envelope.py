@@ -518,7 +518,7 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
           "(`scheduled`, `holding`, `design`, `waiting`; WARN unless scheduled) and the counters. "
           "`dmpc-pitch run --config dmpc_nominal.yaml --config envelope.yaml` flies this report's scheduled"
           " case through the graph. In sim time the graph's commands are the offline loop's to rounding "
-          "(1e-12 rad; one tick of air-data lag moves the compensator's by 3e-4 rad; "
+          "(within 1e-12 rad, while one tick of air-data lag would show; "
           "`test/test_envelope_graph.py`). In real time a tick uses the latest sample that has arrived, so "
           "the air data can be a tick late.", "",
           "## What is not here", "",

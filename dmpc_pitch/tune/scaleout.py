@@ -87,7 +87,6 @@ class DaskPool:
                     signal.signal(signal.SIGINT, old)
             self.client = Client(self.cluster)
             self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
-            self.lean = bool(lean)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         self._shared = (None, None)          # (object, its future on the cluster)
 
