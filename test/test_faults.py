@@ -102,14 +102,17 @@ class Peer:
         self.imu_pub = self.node.create_publisher(Imu, "imu", QoSProfile(depth=100))
         self.commands: list[float] = []
         self.diagnostics: list = []
+        self.diagnostics_stamp_ns: list[int] = []        # the header stamp of each status
         self.node.create_subscription(Float64, "fin/command", lambda m: self.commands.append(m.data),
                                       QoSProfile(depth=1000))
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, QoSProfile(depth=100))
 
     def _on_diag(self, msg) -> None:
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         for s in msg.status:
             self.diagnostics.append((s.level[0] if isinstance(s.level, bytes) else s.level, s.message,
                                      {kv.key: kv.value for kv in s.values}))
+            self.diagnostics_stamp_ns.append(stamp_ns)
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -155,6 +158,12 @@ def imu_message(fields: dict):
 # --------------------------------------------------------------------------------------
 # fuzzing a live controller
 # --------------------------------------------------------------------------------------
+#: samples the live fuzz has the controller count; the controller's reports in a row with
+#: its count standing still that say the samples still missing were lost in transport
+TARGET = 10_000
+QUIET = 5
+
+
 def test_fuzz_live_controller(procs, tmp_path):
     """>= 10 000 random and malformed Imu messages into a running controller process."""
     from hypothesis import HealthCheck, given, settings
@@ -178,6 +187,7 @@ def test_fuzz_live_controller(procs, tmp_path):
                                          q=any_quat, orientation_cov0=cov0,
                                          w=st.tuples(number, number, number), rate_cov0=cov0))
         sent = [0]
+        lost = [0]          # best effort: a sample the transport dropped is never counted
         last = [time.time_ns()]
 
         def send(fields: dict) -> None:
@@ -195,16 +205,35 @@ def test_fuzz_live_controller(procs, tmp_path):
             d = peer.diagnostics[-1][2] if peer.diagnostics else {}
             return int(d.get("accepted", 0)) + int(d.get("rejected", 0))
 
-        @settings(max_examples=400, deadline=None, database=None,
+        def drained(sent_ns: int) -> bool:
+            """The controller counted every sample not lost, or made QUIET reports after
+            ``sent_ns`` (its clock is the system clock) with its count standing still: nothing
+            was left in its queue, the samples still missing were dropped in transport."""
+            if seen() >= sent[0] - lost[0] or not procs.alive("controller"):
+                return True
+            after = [int(d.get("accepted", 0)) + int(d.get("rejected", 0))
+                     for (_, _, d), t in zip(peer.diagnostics[-4 * QUIET:],
+                                             peer.diagnostics_stamp_ns[-4 * QUIET:], strict=True)
+                     if t > sent_ns]
+            return len(after) >= QUIET and len(set(after[-QUIET:])) == 1
+
+        @settings(max_examples=600, deadline=None, database=None,
                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                          HealthCheck.large_base_example])
         @given(st.lists(msg, min_size=26, max_size=26))
         def fuzz(batch):
+            if seen() >= TARGET:
+                return
             for i in range(0, len(batch), 8):          # the Imu queue (best effort) holds 10
                 chunk = batch[i:i + 8]
                 for fields in chunk:
                     send(dict(fields))
-                peer.spin_until(lambda: seen() >= sent[0], 5.0)
+                sent_ns = time.time_ns()
+                # a safety net only: the controller reports every 20 ms of its own clock
+                assert peer.spin_until(lambda t=sent_ns: drained(t), 300.0), \
+                    f"the controller stopped reporting:\n{procs.log('controller')[-2000:]}"
+                assert procs.alive("controller"), procs.log("controller")[-2000:]
+                lost[0] = max(lost[0], sent[0] - seen())
 
         fuzz()
         peer.spin_for(1.0)
@@ -213,12 +242,11 @@ def test_fuzz_live_controller(procs, tmp_path):
         assert cmds.size > 0 and np.all(np.isfinite(cmds)) and np.all(np.abs(cmds) <= LIMIT)
         diag = peer.diagnostics[-1][2] if peer.diagnostics else {}
         n_seen = seen()
-        print(f"\nfuzz live: sent {sent[0]} Imu, controller saw {n_seen} "
+        print(f"\nfuzz live: sent {sent[0]} Imu, controller saw {n_seen}, {lost[0]} lost in transport "
               f"(accepted {diag.get('accepted')}, rejected {diag.get('rejected')}), "
               f"{cmds.size} commands, all finite, max |u| = {np.max(np.abs(cmds)):.4f} rad; "
               f"rejections: { {k: v for k, v in diag.items() if k.startswith('rejected_') and v != '0'} }")
-        assert sent[0] >= 10_000
-        assert n_seen >= 10_000
+        assert n_seen >= TARGET, f"only {n_seen} of {sent[0]} samples reached the controller"
         assert cmds.size <= int(diag.get("law_ticks", 0)) + int(diag.get("held_ticks", 0)) + \
             int(diag.get("failsafe_ticks", 0))                # at most one command per law tick
     finally:
