@@ -60,6 +60,39 @@ def _die_with_parent(cmd: list[str]) -> list[str]:
     return [setpriv, "--pdeathsig", "TERM", "--", *cmd] if setpriv else cmd
 
 
+def thread_ticks(pid: int) -> dict[int, tuple[str, str, int, int]]:
+    """Each thread of ``pid``: tid -> (name, state, CPU time in clock ticks, last CPU), from
+    /proc; empty where /proc cannot be read (the process is gone, or not Linux)."""
+    out = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            text = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+        except OSError:
+            continue
+        name = text[text.index("(") + 1:text.rindex(")")]
+        f = text[text.rindex(")") + 2:].split()          # proc(5): fields from 3 (state) on
+        out[int(tid)] = (name, f[0], int(f[11]) + int(f[12]), int(f[36]))
+    return out
+
+
+def thread_report(before: dict, after: dict, wait_s: float, most: int = 4) -> str:
+    """One line: the threads that used the most CPU between two ``thread_ticks`` snapshots
+    ``wait_s`` apart (a thread that kept a CPU busy while the stop requests waited is the
+    likely reason a process did not end), with their state (R running, S sleeping, D disk)."""
+    if not after:
+        return "its threads could not be read"
+    hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    used = sorted(((t[2] - before.get(tid, (None, None, t[2]))[2], tid, t) for tid, t in after.items()),
+                  reverse=True)[:most]
+    parts = [f"{t[0]} {t[1]} {d / hz:.2f} s CPU {t[3]}" for d, _, t in used]
+    return (f"{len(after)} threads; most CPU in the last {wait_s:g} s (name, state, CPU time, CPU): "
+            + "; ".join(parts))
+
+
 @dataclass
 class Managed:
     name: str
@@ -108,11 +141,20 @@ class ProcessGroup:
         return [n for n, m in self.procs.items() if m.popen.poll() is None]
 
     def stop(self, names: list[str], t_int: float = SIGINT_WAIT_S, t_term: float = SIGTERM_WAIT_S) -> None:
-        """SIGINT, then SIGTERM after ``t_int`` s, then SIGKILL after ``t_term`` s."""
+        """SIGINT, then SIGTERM after ``t_int`` s, then SIGKILL after ``t_term`` s (a process
+        still there for SIGKILL first has its threads reported: ``thread_report``)."""
+        at_term: dict[str, dict] = {}
         for sig, wait_s in ((signal.SIGINT, t_int), (signal.SIGTERM, t_term), (signal.SIGKILL, 5.0)):
             running = [self.procs[n] for n in names if self.procs[n].popen.poll() is None]
             if not running:
                 break
+            for m in running:
+                if sig == signal.SIGTERM:
+                    at_term[m.name] = thread_ticks(m.popen.pid)
+                elif sig == signal.SIGKILL:
+                    print(f"[run] {m.name} (pid {m.popen.pid}) did not end on SIGINT or SIGTERM; "
+                          f"{thread_report(at_term.get(m.name, {}), thread_ticks(m.popen.pid), t_term)}",
+                          file=sys.stderr, flush=True)
             for m in running:
                 try:
                     os.killpg(m.popen.pid, sig)

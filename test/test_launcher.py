@@ -200,3 +200,26 @@ def test_ros_launch_file_mirrors_the_launcher():
     assert "dmpc_pitch.config.kinds" in imported
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description"
                for n in ast.walk(tree))
+
+
+def test_a_process_that_ignores_the_stop_requests_is_reported_then_killed(tmp_path, capfd):
+    """The one that does not end on SIGINT or SIGTERM gets SIGKILL, and the report says which
+    of its threads kept a CPU busy meanwhile (here its main thread, spinning)."""
+    spin = ("import signal, sys\n"
+            "for s in (signal.SIGINT, signal.SIGTERM):\n"
+            "    signal.signal(s, lambda *a: None)\n"
+            "print('ready', flush=True)\n"
+            "while True:\n"
+            "    pass\n")
+    group = launcher.ProcessGroup(tmp_path)
+    m = group.start("spinner", [sys.executable, "-c", spin], dict(os.environ))
+    while "ready" not in m.lines:                   # its handlers are installed
+        assert m.popen.poll() is None, m.lines
+        time.sleep(0.01)
+    group.stop(["spinner"], t_int=0.5, t_term=1.0)
+    assert m.popen.returncode == -signal.SIGKILL
+    err = capfd.readouterr().err
+    line = next(ln for ln in err.splitlines() if ln.startswith("[run] spinner"))
+    assert f"(pid {m.popen.pid}) did not end on SIGINT or SIGTERM" in line, err
+    top = re.search(r"\(name, state, CPU time, CPU\): (\S+) (\w) ([\d.]+) s CPU \d+", line)
+    assert top and top.group(2) == "R" and float(top.group(3)) > 0, line
