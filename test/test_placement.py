@@ -11,6 +11,7 @@ import time
 import pytest
 from ros_helpers import free_domain, ros_env
 
+from dmpc_pitch import launcher
 from dmpc_pitch.bench.load import BusyLoad
 from dmpc_pitch.timing.placement import Placement, PlacementError, parse_cpus
 
@@ -54,13 +55,19 @@ def test_cpu_lists_parse_and_unknown_cpus_are_refused():
         Placement(rt_priority=100)
 
 
-def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
-    p = Placement(rt_priority=10, cpus=frozenset({min(os.sched_getaffinity(0))}))
-    try:
-        p.check()
-    except PlacementError as exc:
-        pytest.skip(f"this machine does not allow it: {exc}")
-    cpu = min(os.sched_getaffinity(0))
+def _starved_from_outside(text: str) -> bool:
+    """The run's nodes were killed while runnable but without CPU: every node the launcher
+    had to SIGKILL used under 10 % of a CPU in the SIGTERM wait (its report), so the pinned
+    CPU went to something outside the loop (a loop node that spins shows its CPU time)."""
+    killed = [ln for ln in text.splitlines() if "did not end on SIGINT or SIGTERM" in ln]
+    wait_s = float(launcher.SIGTERM_WAIT_S)
+    used_s = [sum(float(t) for t in re.findall(r" \w ([\d.]+) s CPU \d+", ln)) for ln in killed]
+    return bool(killed) and all(u < 0.1 * wait_s for u in used_s)
+
+
+def _run_placed(tmp_path, cpu: int) -> tuple[int, str, dict]:
+    """One 3 s real-time run with the loop at SCHED_FIFO 10 on ``cpu``: status, output, and
+    each node's (policy, affinity, priority) read back as it started."""
     with free_domain() as domain:
         cmd = [sys.executable, "-m", "dmpc_pitch.launcher", "--real-time", "--duration", "3",
                "--rt-priority", "10", "--cpus", str(cpu), "--record", str(tmp_path / "rec"),
@@ -85,12 +92,38 @@ def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    text = "".join(out)
+    return rc, "".join(out), seen
+
+
+def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
+    p = Placement(rt_priority=10, cpus=frozenset({min(os.sched_getaffinity(0))}))
+    try:
+        p.check()
+    except PlacementError as exc:
+        pytest.skip(f"this machine does not allow it: {exc}")
+    cpu = min(os.sched_getaffinity(0))
+    rc, text, seen = _run_placed(tmp_path / "first", cpu)
+    if rc != 0 and _starved_from_outside(text):
+        # seen on this project's shared machines (about 1 run in 17): one more run; a second
+        # starved run fails, and a loop node that itself spins fails at once
+        print(f"\nthe pinned CPU {cpu} went to something outside the loop; once more:\n{text}")
+        rc, text, seen = _run_placed(tmp_path / "again", cpu)
     assert rc == 0, text
     assert "at SCHED_FIFO priority 10, CPUs" in text, text
     for node in ("plant", "sensor", "actuator", "controller", "reference"):
         assert seen[node] == (os.SCHED_FIFO, {cpu}, 10), (node, seen)
     assert seen["recorder"][0] == os.SCHED_OTHER, seen
+
+
+def test_the_starvation_rule_reads_the_launchers_report():
+    starved = ("[run] plant (pid 5) did not end on SIGINT or SIGTERM; 3 threads; most CPU in the last 3 s "
+               "(name, state, CPU time, CPU): plant S 0.00 s CPU 0; plant R 0.01 s CPU 0\n"
+               "[run] sensor (pid 6) did not end on SIGINT or SIGTERM; 1 threads; most CPU in the last 3 s "
+               "(name, state, CPU time, CPU): sensor R 0.29 s CPU 0\n")
+    assert _starved_from_outside(starved)
+    spinning = starved.replace("sensor R 0.29 s", "sensor R 2.95 s")
+    assert not _starved_from_outside(spinning)
+    assert not _starved_from_outside("[run] the run did not finish within 34.5 s (t = 0 s)")
 
 
 def test_busy_load_starts_and_ends_its_processes():
