@@ -104,7 +104,7 @@ def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
     cpu = min(os.sched_getaffinity(0))
     rc, text, seen = _run_placed(tmp_path / "first", cpu)
     if rc != 0 and _starved_from_outside(text):
-        # seen on this project's shared machines (about 1 run in 17): one more run; a second
+        # seen a few times on this project's shared 2-core machines: one more run; a second
         # starved run fails, and a loop node that itself spins fails at once
         print(f"\nthe pinned CPU {cpu} went to something outside the loop; once more:\n{text}")
         rc, text, seen = _run_placed(tmp_path / "again", cpu)
