@@ -35,6 +35,8 @@ from .config.paths import executable
 from .config.schema import EXECUTORS, SAFETY
 from .config.topics import LOOP_TOPICS
 from .timing.placement import Placement, PlacementError, parse_cpus
+from .timing.proc import ThreadStat
+from .timing.proc import threads as proc_threads
 
 RECORD_QUEUE_DEPTH = 2000       # --record: samples each loop publisher keeps (5 s at 400 Hz)
 RECORDER_READY_S = 30.0         # --record: longest wait for the recorder before the loop starts
@@ -60,35 +62,16 @@ def _die_with_parent(cmd: list[str]) -> list[str]:
     return [setpriv, "--pdeathsig", "TERM", "--", *cmd] if setpriv else cmd
 
 
-def thread_ticks(pid: int) -> dict[int, tuple[str, str, int, int]]:
-    """Each thread of ``pid``: tid -> (name, state, CPU time in clock ticks, last CPU), from
-    /proc; empty where /proc cannot be read (the process is gone, or not Linux)."""
-    out = {}
-    try:
-        tids = os.listdir(f"/proc/{pid}/task")
-    except OSError:
-        return out
-    for tid in tids:
-        try:
-            text = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
-        except OSError:
-            continue
-        name = text[text.index("(") + 1:text.rindex(")")]
-        f = text[text.rindex(")") + 2:].split()          # proc(5): fields from 3 (state) on
-        out[int(tid)] = (name, f[0], int(f[11]) + int(f[12]), int(f[36]))
-    return out
-
-
-def thread_report(before: dict, after: dict, wait_s: float, most: int = 4) -> str:
-    """One line: the threads that used the most CPU between two ``thread_ticks`` snapshots
-    ``wait_s`` apart (a thread that kept a CPU busy while the stop requests waited is the
-    likely reason a process did not end), with their state (R running, S sleeping, D disk)."""
+def thread_report(before: dict[int, ThreadStat], after: dict[int, ThreadStat], wait_s: float,
+                  most: int = 4) -> str:
+    """One line: the threads that used the most CPU between two ``timing.proc.threads``
+    snapshots ``wait_s`` apart (a thread that kept a CPU busy while the stop requests waited
+    is the likely reason a process did not end), with their state."""
     if not after:
         return "its threads could not be read"
-    hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-    used = sorted(((t[2] - before.get(tid, (None, None, t[2]))[2], tid, t) for tid, t in after.items()),
+    used = sorted(((t.cpu_s - before.get(tid, t).cpu_s, tid, t) for tid, t in after.items()),
                   reverse=True)[:most]
-    parts = [f"{t[0]} {t[1]} {d / hz:.2f} s CPU {t[3]}" for d, _, t in used]
+    parts = [f"{t.name} {t.state} {d:.2f} s CPU {t.cpu}" for d, _, t in used]
     return (f"{len(after)} threads; most CPU in the last {wait_s:g} s (name, state, CPU time, CPU): "
             + "; ".join(parts))
 
@@ -150,10 +133,10 @@ class ProcessGroup:
                 break
             for m in running:
                 if sig == signal.SIGTERM:
-                    at_term[m.name] = thread_ticks(m.popen.pid)
+                    at_term[m.name] = proc_threads(m.popen.pid)
                 elif sig == signal.SIGKILL:
                     print(f"[run] {m.name} (pid {m.popen.pid}) did not end on SIGINT or SIGTERM; "
-                          f"{thread_report(at_term.get(m.name, {}), thread_ticks(m.popen.pid), t_term)}",
+                          f"{thread_report(at_term.get(m.name, {}), proc_threads(m.popen.pid), t_term)}",
                           file=sys.stderr, flush=True)
             for m in running:
                 try:

@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from ..timing.proc import cpu_s
+
 CACHE = Path("out/bench")
 
 
@@ -99,7 +101,6 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
     pid, cpu = None, 0.0
-    tick = os.sysconf("SC_CLK_TCK")
     while proc.poll() is None:
         time.sleep(0.2)
         if pid is None:
@@ -107,12 +108,9 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
                       if "started recorder" in x), None)
             pid = int(m.group(1)) if m else None
         if pid is not None:
-            try:
-                with open(f"/proc/{pid}/stat") as f:
-                    st = f.read().rsplit(")", 1)[1].split()
-                cpu = max(cpu, (int(st[11]) + int(st[12])) / tick)
-            except (OSError, IndexError, ValueError):
-                pass
+            c = cpu_s(pid)
+            if c is not None:
+                cpu = max(cpu, c)
     reader.join(timeout=5.0)
     wall = time.monotonic() - t0
     files = sorted(rec.glob("*.mcap"))

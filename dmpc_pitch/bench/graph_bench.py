@@ -34,7 +34,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+from ..timing.proc import cpu_s
+
 AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, published_p99_ms=1.0, missed=0, cpu_pct=4.0)
 
 
@@ -103,15 +104,6 @@ def print_decode(d: dict) -> None:
 # --------------------------------------------------------------------------------------
 # the graph through the launcher, with /proc CPU sampling
 # --------------------------------------------------------------------------------------
-def _cpu_s(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / CLK_TCK          # utime + stime
-    except (OSError, IndexError, ValueError):
-        return None
-
-
 class _Sampler(threading.Thread):
     """CPU time of each node process every 0.2 s: (monotonic_ns, {node: cpu_s})."""
 
@@ -124,7 +116,7 @@ class _Sampler(threading.Thread):
     def run(self):
         while not self.stop.is_set():
             now = time.monotonic_ns()
-            cpu = {n: c for n, pid in list(self.pids.items()) if (c := _cpu_s(pid)) is not None}
+            cpu = {n: c for n, pid in list(self.pids.items()) if (c := cpu_s(pid)) is not None}
             self.samples.append((now, cpu))
             self.stop.wait(0.2)
 

@@ -28,18 +28,10 @@ import threading
 import time
 from pathlib import Path
 
-CLK_TCK = os.sysconf("SC_CLK_TCK")
+from ..timing.proc import cpu_s
+
 WARMUP_S = 3.0
 STEADY_AFTER_S = 10.0       # CPU is measured from this long after the plant started (start-ups done)
-
-
-def _cpu_s(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            st = f.read().rsplit(")", 1)[1].split()
-        return (int(st[11]) + int(st[12])) / CLK_TCK
-    except (OSError, IndexError, ValueError):
-        return None
 
 
 def _free_port() -> int:
@@ -109,7 +101,7 @@ def one_run(case: str, duration_s: float, work: Path) -> dict:
         while proc.poll() is None:
             now = time.monotonic()
             for n, pid in list(pids.items()):
-                c = _cpu_s(pid)
+                c = cpu_s(pid)
                 if c is not None:
                     cpu.setdefault(n, []).append((now, c))
             time.sleep(0.2)

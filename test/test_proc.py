@@ -1,0 +1,29 @@
+"""CPU time from /proc: this process, its threads, a process that is gone."""
+
+import os
+import subprocess
+import sys
+import threading
+import time
+
+from dmpc_pitch.timing.proc import cpu_s, threads
+
+
+def test_cpu_time_of_this_process_grows_with_work():
+    before = cpu_s(os.getpid())
+    end = time.process_time() + 0.2
+    while time.process_time() < end:
+        pass
+    after = cpu_s(os.getpid())
+    assert before is not None and after is not None and after - before >= 0.1
+
+
+def test_threads_name_this_one_running():
+    me = threads(os.getpid())[threading.get_native_id()]
+    assert me.state == "R" and me.cpu_s > 0 and me.cpu in os.sched_getaffinity(0)
+
+
+def test_a_process_that_is_gone_reads_as_nothing():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()                                    # reaped: its /proc entry is gone
+    assert cpu_s(p.pid) is None and threads(p.pid) == {}
