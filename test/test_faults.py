@@ -201,9 +201,12 @@ def test_fuzz_live_controller(procs, tmp_path):
             peer.imu_pub.publish(imu_message(fields))
             sent[0] += 1
 
-        def seen() -> int:
-            d = peer.diagnostics[-1][2] if peer.diagnostics else {}
+        def counted(d: dict) -> int:
+            """The samples a report says the controller took: accepted + refused."""
             return int(d.get("accepted", 0)) + int(d.get("rejected", 0))
+
+        def seen() -> int:
+            return counted(peer.diagnostics[-1][2]) if peer.diagnostics else 0
 
         def drained(sent_ns: int) -> bool:
             """The controller counted every sample not lost, or made QUIET reports after
@@ -211,10 +214,8 @@ def test_fuzz_live_controller(procs, tmp_path):
             was left in its queue, the samples still missing were dropped in transport."""
             if seen() >= sent[0] - lost[0] or not procs.alive("controller"):
                 return True
-            after = [int(d.get("accepted", 0)) + int(d.get("rejected", 0))
-                     for (_, _, d), t in zip(peer.diagnostics[-4 * QUIET:],
-                                             peer.diagnostics_stamp_ns[-4 * QUIET:], strict=True)
-                     if t > sent_ns]
+            recent = zip(peer.diagnostics[-4 * QUIET:], peer.diagnostics_stamp_ns[-4 * QUIET:], strict=True)
+            after = [counted(d) for (_, _, d), t in recent if t > sent_ns]
             return len(after) >= QUIET and len(set(after[-QUIET:])) == 1
 
         @settings(max_examples=600, deadline=None, database=None,
