@@ -20,8 +20,10 @@ VERBS = {
     "tune": ("dmpc_pitch.tune.cli", "robust tuning of both controllers over an uncertainty set (Dask)"),
     "bench": ("dmpc_pitch.bench_cli", "benchmarks (core, graph, analysis): figures and ratios"),
     "run": ("dmpc_pitch.launcher", "start the node graph (each node its own process)"),
-    "analyze": ("dmpc_pitch.analysis.report", "analyse MCAP recordings into a report"),
+    "analyze": ("dmpc_pitch.analysis.report", "analyse recordings (MCAP, rosbag2 sqlite3, PX4 ULog) "
+                "into a report"),
     "rerun": ("dmpc_pitch.analysis.rerun", "feed a recording's telemetry to a controller, open loop"),
+    "import-ulog": ("dmpc_pitch.bag.ulog_import", "write a PX4 ULog as a rosbag2 recording (for replay)"),
     "finish-bag": ("dmpc_pitch.bag.repair", "make a truncated MCAP recording readable again"),
     "samples": ("dmpc_pitch.bag.samples", "regenerate the sample recordings in bags/"),
 }

@@ -187,7 +187,7 @@ def test_a_directory_without_recordings_and_an_empty_file_say_so(tmp_path):
     from dmpc_pitch.bag.writer import BagWriter
 
     (tmp_path / "empty_dir").mkdir()
-    with pytest.raises(LogError, match="no .mcap files"):
+    with pytest.raises(LogError, match="no .mcap or .db3 files"):
         read_log(tmp_path / "empty_dir")
     with BagWriter(tmp_path / "nothing.mcap"):
         pass

@@ -230,7 +230,7 @@ def test_cli_bad_inputs_are_one_line_without_traceback(tmp_path):
     for args, expect in cases:
         done = cli(*args, "-o", tmp_path / "out", "--no-plots")
         lines = [x for x in done.stderr.splitlines() if x.strip()]
-        assert done.returncode == 1, (args, done.stderr)
+        assert done.returncode == 2, (args, done.stderr)
         assert len(lines) == 1 and lines[0].startswith("analyze: "), (args, done.stderr)
         assert expect in lines[0], (args, done.stderr)
         assert "Traceback" not in done.stderr

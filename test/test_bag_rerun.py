@@ -47,4 +47,4 @@ def test_cli_writes_numbers_and_plot(tmp_path):
     assert (tmp_path / "rerun.png").read_bytes()[:4] == b"\x89PNG"
     bad = subprocess.run([sys.executable, "-m", "dmpc_pitch.cli", "rerun", str(tmp_path / "x.mcap")],
                          capture_output=True, text=True, env=env, timeout=300, check=False)
-    assert bad.returncode == 1 and bad.stderr.startswith("rerun: ") and "Traceback" not in bad.stderr
+    assert bad.returncode == 2 and bad.stderr.startswith("rerun: ") and "Traceback" not in bad.stderr

@@ -86,10 +86,13 @@ def test_kernel_equals_reference_implementation():
     d = design_for_rocket(P, DMPCParams(), TS)
     a, b = DMPC(d, 0.05), DMPC(d, 0.05)
     rng = np.random.default_rng(1)
+    # the two sum in different orders (the generated kernel term by term, the reference with
+    # numpy's matrix products, whose kernel depends on the CPU): equal to rounding, and the
+    # rounding accumulates over the 500 steps (1.1e-15 on an AMD EPYC)
     for _ in range(500):
         w, y = rng.uniform(-0.3, 0.3, 2)
-        assert a.step(0, w, y, 0.0) == pytest.approx(b.step_reference(w, y), abs=1e-15)
-        np.testing.assert_allclose(a.state(), b.state(), atol=1e-15)
+        assert a.step(0, w, y, 0.0) == pytest.approx(b.step_reference(w, y), rel=1e-12, abs=1e-14)
+        np.testing.assert_allclose(a.state(), b.state(), rtol=1e-12, atol=1e-14)
 
 
 def test_internal_model_sees_the_limited_input():

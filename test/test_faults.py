@@ -603,25 +603,24 @@ def test_two_hosts_over_a_veth_pair(tmp_path, two_hosts):
 # the controller alone against an external telemetry source: a replayed flight
 # --------------------------------------------------------------------------------------
 def test_controller_against_a_replayed_flight(tmp_path, procs):
-    """docs/telemetry.md recipe: only the controller runs; the replay node feeds the Imu and
-    the reference of a recorded flight in place of the simulator."""
+    """docs/flight_logs.md recipe: only the controller runs; the replay node feeds the Imu and
+    the attitude setpoint of a real PX4 flight (20 s of a ULog, imported with import-ulog) in
+    place of the simulator. Real time: the replay plays the log at its own pace (irregular
+    8-16 ms intervals, a 76 ms gap), which is the property under test."""
     pytest.importorskip("dmpc_pitch.bag.replay_node")
     from dmpc_pitch.analysis.log import read_log
+    from dmpc_pitch.bag.ulog_import import import_ulog
 
-    rec = subprocess.run(py("dmpc_pitch.cli", "run", "--real-time", "--duration", "8", "--record",
-                            str(tmp_path / "flight"), "--param", "controller:Tr_s:=1.0", "--quiet"),
-                         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
-    assert rec.returncode == 0, rec.stdout + rec.stderr
-    bag = sorted((tmp_path / "flight").glob("*.mcap"))[-1]
-    flight = read_log(bag, topics={"/imu": ()})
-    n_imu = len(flight.get("/imu"))
+    bag = tmp_path / "px4_flight"
+    import_ulog(ROOT / "test" / "data" / "px4_sample_20s.ulg", bag)
+    n_imu = len(read_log(bag, topics={"/imu": ()}).get("/imu"))
     cfg = overlay(tmp_path, "alone", {"controller": {"Tr_s": 1.0, "safety.diagnostics_period_s": 0.25}})
     procs.node("controller", "controller", params=[cfg])
     peer = Peer()
     try:
         wait_subscribed(peer, procs, "controller")
         procs.start("replay", py("dmpc_pitch.bag.replay_node", "--ros-args", "-p", f"bag:={bag}",
-                                 "-p", "topics:=['/imu', '/pitch/reference']", "-p", "message_order:=sent",
+                                 "-p", "topics:=['/imu', '/pitch/reference']",
                                  "-p", "wait_for_subscribers_s:=10.0"))
         assert peer.spin_until(lambda: not procs.alive("replay"), 120.0), procs.log("replay")[-1000:]
         peer.spin_for(1.0)
@@ -631,17 +630,16 @@ def test_controller_against_a_replayed_flight(tmp_path, procs):
     during = [d for d in peer.diagnostics if int(d[2]["accepted"]) > 0 and d[2]["state"] == "running"]
     last = peer.diagnostics[-1]
     cmds = np.array(peer.commands)
-    print(f"\nreplayed flight: {n_imu} Imu in the recording; the controller alone accepted "
+    print(f"\nreplayed PX4 flight: {n_imu} Imu in the log; the controller alone accepted "
           f"{during[-1][2]['accepted']}, rejected {during[-1][2]['rejected']}, levels while fed "
-          f"{sorted({d[0] for d in during})}, after the end of the recording: level {last[0]} "
+          f"{sorted({d[0] for d in during})}, after the end of the log: level {last[0]} "
           f"({last[1]}); final counts "
           f"{ {k: v for k, v in last[2].items() if v not in ('0', '0.0', 'nan')} }")
     fed = during[-1][2]
-    stamp_only = sum(int(v) for k, v in fed.items() if k.startswith("rejected_stamp"))
-    # the recorder's log times are bursty on a loaded machine (what it missed leaves gaps),
-    # so a few replayed samples look like stamp jumps until the resync: only those
-    assert int(fed["accepted"]) >= 0.6 * n_imu and int(fed["rejected"]) == stamp_only <= 0.1 * n_imu
-    assert {d[0] for d in during} <= {0, 1} and last[0] == 2          # fed: OK; then failsafe
+    # best-effort transport on loopback may lose a sample on a loaded machine; nothing is refused
+    assert int(fed["accepted"]) >= 0.9 * n_imu and int(fed["rejected"]) == 0
+    assert int(fed["watchdog_trips"]) == 0                            # the 76 ms gap is no trip
+    assert {d[0] for d in during} <= {0, 1} and last[0] == 2          # fed: OK / WARN; then failsafe
     assert np.all(np.isfinite(cmds)) and np.all(np.abs(cmds) <= LIMIT)
 
 

@@ -93,7 +93,7 @@ def test_time_axes_are_linked_and_long_signals_decimated(report):
     from dmpc_pitch.analysis.report import analyze_arrays
 
     results = [analyze_arrays(p, AnalysisOptions(label=p.stem)) for p in SAMPLES]
-    figs, drawn = report_html.figures(results, buckets=500)
+    figs, drawn, _n_time = report_html.figures(results, buckets=500)
     pitch, rate, fins, spec_q, spec_u = figs[:5]
     assert pitch.x_range is rate.x_range is fins.x_range and spec_q.x_range is spec_u.x_range
     assert pitch.x_range is not spec_q.x_range

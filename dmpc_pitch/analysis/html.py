@@ -105,6 +105,14 @@ def _spectrum(arr: dict, key: str):
     return metrics.spectrum(t[keep], x[keep], segment_s=min(20.0, (t[-1] - t[0]) / 2))
 
 
+TIMING_KEYS = ("command_period_ms", "latency_ms", "imu_interval_ms")
+#: what an empty timing histogram means (one value, or none: sim time)
+TIMING_EMPTY = ("every period the same (sim time: one command per tick)",
+                "sim time: the command is sent at its sample's simulated time (lockstep); "
+                "latency is a real-time figure",
+                "every interval the same")
+
+
 def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) -> tuple[list, int]:
     """The Bokeh figures (time plots sharing one x range) and the number of points drawn."""
     from bokeh.models import HoverTool, Span
@@ -119,17 +127,21 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
         drawn += t.size
         return f.line(t, x, legend_label=label, color=color, line_width=kw.pop("line_width", 1.5), **kw)
 
-    pitch = _figure("Pitch vs reference", "pitch [rad]")
+    refs = [a["reference"] for _, a in results if "reference" in a]
+    pitch = _figure("Pitch vs reference" if refs else "Pitch (no reference in the log)",
+                    "pitch [rad] (nose-up +)")
     shared = pitch.x_range
     for i, (num, arr) in enumerate(results):
         c = colors[i % 10]
-        line(pitch, *arr["pitch"], f"{num['label']}: pitch", c)
+        if "pitch" in arr:
+            line(pitch, *arr["pitch"], f"{num['label']}: pitch", c)
         if "pitch_measured" in arr:
             line(pitch, *arr["pitch_measured"], f"{num['label']}: measured", c, line_dash="dotted",
                  line_width=1)
-    t_ref, w = changes_only(*results[0][1]["reference"])
-    drawn += t_ref.size
-    pitch.step(t_ref, w, mode="after", color="black", legend_label="reference", line_width=1)
+    if refs:
+        t_ref, w = changes_only(*refs[0])
+        drawn += t_ref.size
+        pitch.step(t_ref, w, mode="after", color="black", legend_label="reference", line_width=1)
     figs = [pitch]
 
     if any("rate" in a for _, a in results):
@@ -139,20 +151,30 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
                 line(rate, *arr["rate"], num["label"], colors[i % 10])
         figs.append(rate)
 
-    lim = results[0][0]["fin"]["limit_rad"]
-    fins = _figure(f"Fin command and deflection (limit +-{lim:g} rad)", "fin [rad]", x_range=shared)
-    for i, (num, arr) in enumerate(results):
-        c = colors[i % 10]
-        line(fins, *arr["command"], f"{num['label']}: command", c)
-        if "deflection" in arr:
-            line(fins, *arr["deflection"], f"{num['label']}: deflection", c, line_dash="dashed", line_width=1)
-    for s in (1, -1):
-        fins.add_layout(Span(location=s * lim, dimension="width", line_color="red", line_dash="dotted"))
-    figs.append(fins)
+    if any("imu_rate" in a for _, a in results) and not any("rate" in a for _, a in results):
+        rate = _figure("Pitch rate (Imu, nose-up +)", "pitch rate [rad/s]", x_range=shared)
+        for i, (num, arr) in enumerate(results):
+            if "imu_rate" in arr:
+                line(rate, *arr["imu_rate"], num["label"], colors[i % 10])
+        figs.append(rate)
+
+    if any("command" in a for _, a in results):
+        lim = next(num["fin"]["limit_rad"] for num, _a in results if "fin" in num)
+        fins = _figure(f"Fin command and deflection (limit +-{lim:g} rad)", "fin [rad]", x_range=shared)
+        for i, (num, arr) in enumerate(results):
+            c = colors[i % 10]
+            if "command" in arr:
+                line(fins, *arr["command"], f"{num['label']}: command", c)
+            if "deflection" in arr:
+                line(fins, *arr["deflection"], f"{num['label']}: deflection", c, line_dash="dashed",
+                     line_width=1)
+        for s in (1, -1):
+            fins.add_layout(Span(location=s * lim, dimension="width", line_color="red", line_dash="dotted"))
+        figs.append(fins)
     for f in figs:
         f.select_one(HoverTool).tooltips = [("t", "$x{0.000} s"), ("value", "$y{0.00000}")]
 
-    cut = results[0][0]["spectrum"]["cutoff_hz"]
+    cut = results[0][0]["options"]["cutoff_hz"]
     spec = []
     for key, title, unit in (("rate", "Pitch-rate spectrum", "(rad/s)^2/Hz"),
                              ("command", "Fin-command spectrum", "rad^2/Hz")):
@@ -170,14 +192,15 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
         spec.append(f)
 
     timing = []
-    for key, title, x_label in (
-            ("command_period_ms", "Controller period (command send times)", "period [ms]"),
-            ("latency_ms", "Sensor stamp to command sent", "latency [ms]")):
+    for key, title, x_label in zip(TIMING_KEYS, (
+            "Controller period (command send times)", "Sensor stamp to command sent",
+            "Telemetry: intervals between Imu stamps"), ("period [ms]", "latency [ms]", "interval [ms]"),
+            strict=True):
         f = _figure(title, "count", x_label=x_label, y_type="log")
         for i, (num, arr) in enumerate(results):
             v = arr.get(key)
-            if v is None or not np.asarray(v).size:
-                continue
+            if v is None or not np.asarray(v).size or np.ptp(v) == 0:
+                continue        # one value (sim time): no histogram, the table says so
             counts, edges = np.histogram(v, bins=60)
             nz = counts > 0
             drawn += int(np.count_nonzero(nz))
@@ -187,7 +210,16 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
         timing.append(f)
     for f in [*figs, *spec, *timing]:
         _finish(f)
-    return [*figs, *spec, *timing], drawn
+    for f, why in zip(timing, TIMING_EMPTY, strict=True):
+        if not f.renderers:              # nothing to draw: say why, never a one-bin block
+            from bokeh.models import Label
+
+            f.add_layout(Label(x=20, y=60, x_units="screen", y_units="screen", text=why,
+                               text_font_size="11px"))
+            f.yaxis.visible = f.xaxis.visible = False
+    timing = [f for f, key in zip(timing, TIMING_KEYS, strict=True)
+              if f.renderers or any(key in a for _, a in results)]
+    return [*figs, *spec, *timing], drawn, len(figs)
 
 
 # --------------------------------------------------------------------------------------
@@ -249,8 +281,7 @@ def write_html(results: list[tuple[dict, dict]], path: Path | str, markdown_text
     from bokeh.models import Div
     from bokeh.resources import INLINE
 
-    figs, drawn = figures(results, buckets)
-    n_time = len(figs) - 4
+    figs, drawn, n_time = figures(results, buckets)
     labels = " vs ".join(r[0]["label"] for r in results)
     head = Div(text=f"{STYLE}<div class='dmpc-report'><h1>Flight-log analysis: {html.escape(labels)}</h1>"
                "<p>Zoom: mouse wheel (time axis), box zoom, pan; the time plots share one axis, the "
@@ -261,7 +292,8 @@ def write_html(results: list[tuple[dict, dict]], path: Path | str, markdown_text
     tables = Div(text=f"{STYLE}<div class='dmpc-report'>{markdown_to_html(body)}</div>",
                  sizing_mode="stretch_width")
     page = column(head, *figs[:n_time],
-                  gridplot([figs[n_time:n_time + 2], figs[n_time + 2:]], sizing_mode="stretch_width"),
+                  gridplot([figs[n_time:n_time + 2], figs[n_time + 2:]] if figs[n_time + 2:] else
+                           [figs[n_time:n_time + 2]], sizing_mode="stretch_width"),
                   tables, sizing_mode="stretch_width")
     text = file_html(page, INLINE, title=f"dmpc_pitch: {labels}")
     path = Path(path)

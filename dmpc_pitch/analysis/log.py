@@ -1,4 +1,9 @@
-"""Read an MCAP recording once into numpy arrays (no ROS; the mcap library + numpy).
+"""Read a recording once into numpy arrays (no ROS; the mcap library, rosbags, numpy).
+
+What is read: an ``.mcap`` file or a rosbag2 directory of MCAP files (here, fast path
+below), a rosbag2 directory in sqlite3 storage or a single ``.db3`` file (through rosbags:
+``analysis.rosbag_storage``), a PX4 ULog ``.ulg`` (through pyulog: ``analysis.ulog``). All
+give the same ``Log``.
 
 Fast path: the summary gives the chunk indexes; each chunk is read and decompressed
 once, its message indexes give every message's offset, and the few fields the analysis
@@ -14,7 +19,12 @@ counted from the end of that header):
 - sensor_msgs/Imu: header stamp sec at 0, nanosec at 4, frame_id length L (with its NUL)
   at 8, characters at 12; then from q0 = align8(12 + L): orientation x y z w at
   q0 + 0..24, orientation_covariance at q0 + 32, angular_velocity x y z at q0 + 104..120,
-  angular_velocity_covariance at q0 + 128, linear_acceleration at q0 + 200..216.
+  angular_velocity_covariance at q0 + 128, linear_acceleration at q0 + 200..216,
+  linear_acceleration_covariance at q0 + 224; the message ends at q0 + 296.
+
+Every read is bounded by the message's own length: a message too short for its layout
+(cut, or a frame_id length that runs past its end) is skipped and counted per topic
+(``Log.undecodable``), never read on into the next record.
 
 Message record (MCAP): opcode u8, length u64, channel u16, sequence u32, log_time u64,
 publish_time u64, data: so sequence, publish time and data sit at +11, +23, +31.
@@ -23,7 +33,6 @@ publish_time u64, data: so sequence, publish time and data sit at +11, +23, +31.
 from __future__ import annotations
 
 import json
-import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,11 +51,37 @@ IMU_FIELDS = {
     "orientation.x": 0, "orientation.y": 8, "orientation.z": 16, "orientation.w": 24,
     "angular_velocity.x": 104, "angular_velocity.y": 112, "angular_velocity.z": 120,
     "linear_acceleration.x": 200, "linear_acceleration.y": 208, "linear_acceleration.z": 216,
+    "orientation_covariance.0": 32, "angular_velocity_covariance.0": 128,
 }
+#: bytes of an Imu from q0 to its end (the linear-acceleration covariance ends there)
+IMU_TAIL_BYTES = 296
+#: this package's recorder writes its facts under this custom_data key
+RECORDER_KEY = "dmpc_pitch.recorder"
 
 
 class LogError(Exception):
     """The recording cannot be read (not MCAP, truncated, damaged, lacks a topic)."""
+
+
+@dataclass(frozen=True)
+class RecorderInfo:
+    """What this package's recorder wrote about a recording (``custom_data``).
+
+    ``clock``: 'sim' (simulated time) or 'system'; ``topics``: topic -> the recorder's
+    counts (received, dropped, history_sent_until_ns, ...)."""
+
+    clock: str | None
+    topics: dict
+
+    @property
+    def sim_time(self) -> bool:
+        return self.clock == "sim"
+
+    def topic(self, name: str) -> dict:
+        return self.topics.get(name) or {}
+
+    def total(self, key: str) -> int:
+        return sum(int(v.get(key, 0) or 0) for v in self.topics.values() if isinstance(v, dict))
 
 
 @dataclass
@@ -81,6 +116,21 @@ class Log:
     available: dict                 # topic -> (msgtype, message count) of the whole file
     custom_data: dict
     start_ns: int
+    undecodable: dict = field(default_factory=dict)   # topic -> messages skipped (did not decode)
+    storage: str = "mcap"                             # mcap | sqlite3 | ulog
+
+    @property
+    def recorder(self) -> RecorderInfo | None:
+        """The recorder's facts, if this package's recorder wrote the file."""
+        rec = self.custom_data.get(RECORDER_KEY)
+        if not isinstance(rec, dict):
+            return None
+        topics = rec.get("topics")
+        return RecorderInfo(rec.get("clock"), topics if isinstance(topics, dict) else {})
+
+    def topics_of_type(self, msgtype: str) -> list[str]:
+        """The topics of ``msgtype`` that have messages, in name order."""
+        return sorted(t for t, (m, n) in self.available.items() if m == msgtype and n)
 
     def get(self, topic: str) -> Series:
         if topic not in self.series:
@@ -122,41 +172,60 @@ def _headers(buf: np.ndarray, off: np.ndarray, cid: int):
             _col(h, 23, "<u8").astype(np.int64))
 
 
-def _decode_fast(msgtype: str, buf: np.ndarray, data: np.ndarray) -> dict | None:
-    """Fields of messages whose CDR starts at ``data`` (positions in ``buf``); None: not fast."""
+def decode_fast(msgtype: str, buf: np.ndarray, data: np.ndarray,
+                length: np.ndarray) -> tuple[dict, np.ndarray] | None:
+    """``(fields, ok)`` of messages whose CDR starts at ``data`` (positions in ``buf``) and is
+    ``length`` bytes long; ``ok`` marks the messages that decoded (the fields hold those
+    only); a message too short for its layout is not read. None: not a fast type, or not
+    little-endian CDR."""
     if msgtype in (FLOAT64, CLOCK, TIME):
-        b = _block(buf, data, 12)
+        need = 12
     elif msgtype == IMU:
-        b = _block(buf, data, 16)
+        need = 16
     else:
         return None
-    if data.size and np.any(b[:, 1] != 1):          # not little-endian CDR
+    data, length = np.asarray(data, dtype=np.int64), np.asarray(length, dtype=np.int64)
+    ok = length >= need
+    b = _block(buf, data[ok], need)
+    if b.shape[0] and np.any(b[:, 1] != 1):          # not little-endian CDR
         return None
     if msgtype == FLOAT64:
-        return {"data": _col(b, 4, "<f8")}
+        return {"data": _col(b, 4, "<f8")}, ok
     stamp = _col(b, 4, "<i4").astype(np.int64) * 1_000_000_000 + _col(b, 8, "<u4")
     if msgtype != IMU:
-        return {"stamp_ns": stamp}
-    strlen = _col(b, 12, "<u4").astype(np.int64)
-    q = _block(buf, data + 4 + ((12 + strlen + 7) & ~7), 224)
+        return {"stamp_ns": stamp}, ok
+    q_rel = 4 + ((12 + _col(b, 12, "<u4").astype(np.int64) + 7) & ~7)
+    fits = q_rel + IMU_TAIL_BYTES <= length[ok]          # the whole message within its length
+    if not fits.all():
+        ok = ok.copy()
+        ok[np.flatnonzero(ok)[~fits]] = False
+        stamp, q_rel = stamp[fits], q_rel[fits]
+    q = _block(buf, data[ok] + q_rel, 224)
     out = {"stamp_ns": stamp}
     for name, off in IMU_FIELDS.items():
         out[name] = _col(q, off, "<f8")
-    return out
+    return out, ok
 
 
-def _decode_slow(msgtype: str, blobs: list, typestore, wanted: tuple) -> dict:
-    """Fields ``wanted`` ('a.b.c' paths) of each message through rosbags' deserializer."""
+def decode_slow(msgtype: str, blobs: list, typestore, wanted: tuple) -> tuple[dict, np.ndarray]:
+    """``(fields, ok)``: fields ``wanted`` ('a.b.c' paths) of each message through rosbags'
+    deserializer; a message that does not deserialize (or lacks a field) is left out
+    (``ok`` False)."""
     out = {w: np.empty(len(blobs)) for w in wanted}
     stamps = np.zeros(len(blobs), dtype=np.int64)
+    ok = np.ones(len(blobs), dtype=bool)
     has_stamp = True
     for i, raw in enumerate(blobs):
-        msg = typestore.deserialize_cdr(raw, msgtype)
-        for w in wanted:
-            v = msg
-            for part in w.split("."):
-                v = getattr(v, part)
-            out[w][i] = float(v)
+        try:
+            msg = typestore.deserialize_cdr(raw, msgtype)
+            for w in wanted:
+                v = msg
+                for part in w.split("."):
+                    v = v[int(part)] if part.isdigit() else getattr(v, part)
+                out[w][i] = float(v)
+        except Exception:             # any damage: this message is not read (counted by the caller)
+            ok[i] = False
+            continue
         if has_stamp:
             st = getattr(getattr(msg, "header", None), "stamp", None)
             if st is None:
@@ -165,7 +234,7 @@ def _decode_slow(msgtype: str, blobs: list, typestore, wanted: tuple) -> dict:
                 stamps[i] = st.sec * 1_000_000_000 + st.nanosec
     if has_stamp and blobs:
         out["stamp_ns"] = stamps
-    return out
+    return {k: v[ok] for k, v in out.items()}, ok
 
 
 # --------------------------------------------------------------------------------------
@@ -237,44 +306,101 @@ def _channels(summary) -> dict:
             for cid, c in summary.channels.items()}
 
 
-def recording_files(path: Path | str) -> list[Path]:
-    """The MCAP files of a recording: the file itself, or the files of a rosbag2 directory
-    (``metadata.yaml``'s ``relative_file_paths`` in order: what ``ros2 bag record`` writes,
-    split into several files or not), or a directory's ``*.mcap`` in name order."""
-    path = Path(path)
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: the storages read, and how each is recognised
+STORAGES = ("mcap", "sqlite3", "ulog")
+
+
+def _exists(path: Path) -> None:
+    if path.is_symlink() and not path.exists():
+        raise LogError(f"{path}: a symbolic link that leads nowhere (a loop, or its target is missing)")
     if not path.exists():
         raise LogError(f"{path}: no such file or directory")
+
+
+def _metadata(path: Path) -> dict | None:
+    """A rosbag2 directory's ``rosbag2_bagfile_information``, or None without metadata.yaml."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    import yaml
+
+    try:
+        info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information") or {}
+    except (yaml.YAMLError, UnicodeDecodeError, AttributeError) as exc:
+        raise LogError(f"{meta}: not a rosbag2 metadata file ({str(exc).splitlines()[0]})") from None
+    if not isinstance(info, dict):
+        raise LogError(f"{meta}: not a rosbag2 metadata file (no rosbag2_bagfile_information)")
+    return info
+
+
+def storage_of(path: Path | str) -> str:
+    """'mcap', 'sqlite3' or 'ulog': how the recording at ``path`` is stored (from its first
+    bytes, or a rosbag2 directory's metadata.yaml); LogError for anything else."""
+    path = Path(path)
+    _exists(path)
+    if path.is_file():
+        try:
+            with path.open("rb") as f:
+                head = f.read(16)
+        except OSError as exc:
+            raise LogError(f"{path}: cannot open: {exc.strerror}") from None
+        if head.startswith(ULOG_MAGIC) or (path.suffix == ".ulg" and not head.startswith(MCAP_MAGIC)):
+            return "ulog"
+        if head.startswith(SQLITE_MAGIC) or path.suffix == ".db3":
+            return "sqlite3"
+        return "mcap"
+    info = _metadata(path)
+    if info is not None:
+        storage = info.get("storage_identifier", "mcap")
+        if storage not in ("mcap", "sqlite3"):
+            raise LogError(f"{path}: a rosbag2 directory with {storage!r} storage; expected mcap or "
+                           "sqlite3 (ros2 bag convert)")
+        return storage
+    if not any(path.glob("*.mcap")) and any(path.glob("*.db3")):
+        return "sqlite3"
+    return "mcap"
+
+
+def recording_files(path: Path | str) -> list[Path]:
+    """The files of a recording: the file itself, or the files of a rosbag2 directory
+    (``metadata.yaml``'s ``relative_file_paths`` in order: what ``ros2 bag record`` writes,
+    split into several files or not), or a directory's ``*.mcap`` (else ``*.db3``) in name
+    order."""
+    path = Path(path)
+    _exists(path)
     if path.is_file():
         return [path]
-    meta = path / "metadata.yaml"
-    if meta.is_file():
-        import yaml
-
-        try:
-            info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information") or {}
-        except (yaml.YAMLError, UnicodeDecodeError, AttributeError) as exc:
-            raise LogError(f"{meta}: not a rosbag2 metadata file ({str(exc).splitlines()[0]})") from None
-        storage = info.get("storage_identifier", "mcap")
-        if storage != "mcap":
-            raise LogError(f"{path}: a rosbag2 directory with {storage!r} storage; this package reads "
-                           "MCAP (ros2 bag convert, or record with -s mcap)")
+    info = _metadata(path)
+    if info is not None:
         files = [path / f for f in info.get("relative_file_paths") or []]
         missing = [f.name for f in files if not f.is_file()]
         if missing:
             raise LogError(f"{path}: metadata.yaml names {', '.join(missing)}, which is not there")
         if files:
             return files
-    files = sorted(path.glob("*.mcap"))
+    files = sorted(path.glob("*.mcap")) or sorted(path.glob("*.db3"))
     if not files:
-        raise LogError(f"{path}: a directory with no .mcap files (expected a rosbag2 directory: "
-                       "metadata.yaml and .mcap files)")
+        raise LogError(f"{path}: a directory with no .mcap or .db3 files (expected a rosbag2 "
+                       "directory: metadata.yaml and its storage files)")
     return files
 
 
 def read_log(path: Path | str, topics: dict | None = None) -> Log:
     """Read a recording once (an .mcap file or a rosbag2 directory of split files).
     ``topics``: topic -> tuple of extra field paths (slow types); None reads every topic.
-    Raises LogError with a one-line reason."""
+    Also a rosbag2 sqlite3 recording or a PX4 ULog (module doc). Raises LogError with a
+    one-line reason."""
+    storage = storage_of(path)
+    if storage == "ulog":
+        from .ulog import read_ulog_log
+
+        return read_ulog_log(path)
+    if storage == "sqlite3":
+        from .rosbag_storage import read_log_rosbags
+
+        return read_log_rosbags(path, topics)
     files = recording_files(path)
     logs = [_read_file(f, topics) for f in files]
     if len(logs) == 1:
@@ -288,7 +414,11 @@ def read_log(path: Path | str, topics: dict | None = None) -> Log:
             available[t] = (m, available.get(t, (m, 0))[1] + n)
     custom = next((lg.custom_data for lg in reversed(logs) if lg.custom_data), {})
     start = min((int(s.log_time_ns[0]) for s in series.values() if len(s)), default=0)
-    return Log(Path(path), series, available, custom, start)
+    bad: dict = {}
+    for lg in logs:
+        for t, n in lg.undecodable.items():
+            bad[t] = bad.get(t, 0) + n
+    return Log(Path(path), series, available, custom, start, bad)
 
 
 def _read_file(path: Path, topics: dict | None) -> Log:
@@ -301,44 +431,72 @@ def _read_file(path: Path, topics: dict | None) -> Log:
             prev = available.get(topic, (msgtype, 0))
             available[topic] = (msgtype, prev[1] + int(counts.get(cid, 0)))
         wanted = {cid for cid, (t, _) in chan.items() if topics is None or t in topics}
-        acc = {cid: dict(log=[], pub=[], seq=[], fields={}, slow=[]) for cid in wanted}
+        acc = {cid: dict(log=[], pub=[], seq=[], fields={}, slow=[], slow_rows=[]) for cid in wanted}
         for buf, idx in _chunks(path, f, summary, wanted):
             for cid, ent in idx.items():
                 a = acc[cid]
                 off = ent[:, 1].astype(np.int64)
                 length, seq, pub = _checked_headers(buf, off, cid, path)
-                a["log"].append(ent[:, 0].astype(np.int64))
-                a["pub"].append(pub)
-                a["seq"].append(seq)
-                dec = None if a["slow"] else _decode_fast(chan[cid][1], buf, off + 31)
+                rows = (ent[:, 0].astype(np.int64), pub, seq)
+                dec = None if a["slow"] else decode_fast(chan[cid][1], buf, off + 31, length)
                 if dec is None:
                     a["slow"].extend(bytes(buf[o + 31:o + 31 + n]) for o, n in zip(off, length, strict=True))
+                    a["slow_rows"].append(rows)
                     continue
+                dec, ok = dec
+                for key, r in zip(("log", "pub", "seq"), rows, strict=True):
+                    a[key].append(r[ok])
+                a["bad"] = a.get("bad", 0) + int(ok.size - np.count_nonzero(ok))
                 for k, v in dec.items():
                     a["fields"].setdefault(k, []).append(v)
-        series = {}
+        series, undecodable = {}, {}
         typestore = None
         for cid in wanted:
             topic, msgtype = chan[cid]
             a = acc[cid]
-            cat = {k: np.concatenate(v) for k, v in a["fields"].items()}
             if a["slow"]:
                 if typestore is None:
                     typestore = _typestore(summary)
-                cat = _decode_slow(msgtype, a["slow"], typestore, tuple((topics or {}).get(topic, ()) or ()))
-            s = Series(topic, msgtype,
-                       np.concatenate(a["log"]) if a["log"] else np.zeros(0, np.int64),
-                       np.concatenate(a["pub"]) if a["pub"] else np.zeros(0, np.int64),
-                       np.concatenate(a["seq"]) if a["seq"] else np.zeros(0, np.uint32), cat)
-            order = np.argsort(s.log_time_ns, kind="stable")
-            if np.any(order != np.arange(order.size)):
-                s = _reorder(s, order)
+                slow, ok = decode_slow(msgtype, a["slow"], typestore,
+                                       tuple((topics or {}).get(topic, ()) or ()) or default_fields(msgtype))
+                for key, i in (("log", 0), ("pub", 1), ("seq", 2)):
+                    a[key].append(np.concatenate([r[i] for r in a["slow_rows"]])[ok])
+                for k, v in slow.items():
+                    a["fields"].setdefault(k, []).append(v)
+                a["bad"] = a.get("bad", 0) + int(ok.size - np.count_nonzero(ok))
+            if a.get("bad"):
+                undecodable[topic] = undecodable.get(topic, 0) + a["bad"]
+            s = series_from_parts(topic, msgtype, a)
             if topic in series:                   # two channels on one topic: merge
                 s = _merge(series[topic], s)
             series[topic] = s
         custom = _custom_data(f, summary)
     start = min((int(s.log_time_ns[0]) for s in series.values() if len(s)), default=0)
-    return Log(path, series, available, custom, start)
+    return Log(path, series, available, custom, start, undecodable)
+
+
+def default_fields(msgtype: str) -> tuple:
+    """The fields the slow path reads of a message type when none are asked for: those the
+    fast path gives (Imu, Float64), else none (times only)."""
+    if msgtype == IMU:
+        return tuple(IMU_FIELDS)
+    if msgtype == FLOAT64:
+        return ("data",)
+    return ()
+
+
+def series_from_parts(topic: str, msgtype: str, a: dict) -> Series:
+    """A Series in log-time order from accumulated parts (``log``, ``pub``, ``seq`` lists of
+    arrays, ``fields``: name -> list of arrays)."""
+    cat = {k: np.concatenate(v) for k, v in a["fields"].items()}
+    s = Series(topic, msgtype,
+               np.concatenate(a["log"]) if a["log"] else np.zeros(0, np.int64),
+               np.concatenate(a["pub"]) if a["pub"] else np.zeros(0, np.int64),
+               np.concatenate(a["seq"]) if a["seq"] else np.zeros(0, np.uint32), cat)
+    order = np.argsort(s.log_time_ns, kind="stable")
+    if np.any(order != np.arange(order.size)):
+        s = _reorder(s, order)
+    return s
 
 
 @dataclass
@@ -356,7 +514,16 @@ class RawMessages:
 
 def read_raw(path: Path | str, topics: list[str] | None = None) -> RawMessages:
     """Raw messages for replaying (read once, sorted by log time), from an .mcap file or a
-    rosbag2 directory; LogError on bad input. Channel ids are made unique across files."""
+    rosbag2 directory (MCAP or sqlite3); LogError on bad input. Channel ids are made unique
+    across files."""
+    storage = storage_of(path)
+    if storage == "ulog":
+        raise LogError(f"{path}: a PX4 ULog; to replay it, write it as a rosbag2 recording first: "
+                       f"dmpc-pitch import-ulog {path} -o DIR")
+    if storage == "sqlite3":
+        from .rosbag_storage import read_raw_rosbags
+
+        return read_raw_rosbags(path, topics)
     parts = [_read_raw_file(f, topics, i) for i, f in enumerate(recording_files(path))]
     if len(parts) == 1:
         return parts[0]
@@ -481,7 +648,8 @@ def parse_spec(spec: str) -> tuple[str, str, float]:
     """'/topic:field' -> (topic, field, sign); a leading '-' on the field negates it.
 
     Fields: 'data' (Float64), an Imu field ('angular_velocity.y', ...), or the Imu
-    pseudo-fields 'pitch' (the paper's Theta from the orientation) and 'rate' (Q).
+    pseudo-fields 'pitch' (the paper's Theta from the orientation, as the controller reads
+    it: ``core.telemetry.theta_from_quaternions``) and 'rate' (Q).
     """
     topic, _, fld = spec.partition(":")
     fld = fld or "data"
@@ -499,9 +667,12 @@ def signal(log: Log, spec: str, time: str = "stamp") -> tuple[np.ndarray, np.nda
     topic, fld, sign = parse_spec(spec)
     s = log.get(topic)
     if fld == "pitch" and "orientation.w" in s.fields:
-        # REP-103: orientation is a rotation of -Theta about +y (docs/architecture.md)
-        vals = -2.0 * np.arctan2(s.fields["orientation.y"], s.fields["orientation.w"])
-        vals = np.where(vals > math.pi, vals - 2 * math.pi, vals)
+        # the controller's Theta (core.telemetry, pitch_axis '-y'): minus the ZYX pitch angle
+        from ..core.telemetry import theta_from_quaternions
+
+        f = s.fields
+        vals = theta_from_quaternions(f["orientation.x"], f["orientation.y"], f["orientation.z"],
+                                      f["orientation.w"])
     elif fld == "rate" and "angular_velocity.y" in s.fields:
         vals = -s.fields["angular_velocity.y"]
     elif fld in s.fields:

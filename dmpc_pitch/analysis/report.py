@@ -25,150 +25,163 @@ from pathlib import Path
 import numpy as np
 
 from ..core.params import ActuatorParams
-from ..timing.lockstep import STREAMS
+from ..core.supervisor import LEVEL_NAMES
 from . import flight, metrics
-from .log import Log, LogError, parse_spec, read_log, signal
+from .log import Log, LogError, parse_spec, read_log, signal, storage_of
+from .reading import TIMES, find_imu, received_live, sig
 
 
 @dataclass
 class AnalysisOptions:
     """Which signals to use and how to measure. Specs are '/topic[:field]' ('-field' negates)."""
 
-    pitch: str = "/pitch/true:data"              # fallback: /imu:pitch
-    rate: str = "/pitch_rate/true:data"          # fallback: /imu:rate
+    pitch: str = "/pitch/true:data"              # fallback: <imu>:pitch
+    rate: str = "/pitch_rate/true:data"          # fallback: <imu>:rate
     reference: str = "/pitch/reference:data"
     command: str = "/fin/command:data"
     deflection: str = "/fin/deflection:data"
-    imu: str = "/imu"                            # sensor samples: timing, latency, measured pitch
+    imu: str = "/imu"                            # sensor samples (default: else the one Imu topic)
     limit_rad: float = ActuatorParams().limit_rad  # the fin limit the loop ran with
     Ts_s: float = 0.0                            # controller period (missed ticks); 0: from the Imu
     settling_band: float = 0.02
     cutoff_hz: float = metrics.OSCILLATION_CUTOFF_HZ
-    times: str = "auto"                          # auto | stamp | sequence (see sample_times)
+    times: str = "auto"                          # auto | stamp | sequence (reading.sample_times)
+    controller: str = "dmpc"                     # whose telemetry rules review the Imu samples
+    allow_truncated: bool = False                # a cut PX4 ULog: read its complete messages
     label: str = ""
 
 
-_FALLBACK = {"pitch": "/imu:pitch", "rate": "/imu:rate"}
-#: this package's counted topics in sim time (``timing.lockstep``): the i-th message of a
-#: publisher is for t = t0 + (i + offset) * period
-COUNTED = STREAMS
-TIMES = ("auto", "stamp", "sequence")
+_FALLBACK = ("pitch", "rate")
+_SIGNALS = ("pitch", "rate", "reference", "command", "deflection", "imu")
 _DEFAULTS = AnalysisOptions()
+#: the report's sections and what each needs
+SECTIONS = {"telemetry": "an Imu topic", "steps": "a reference and a pitch",
+            "tracking": "a reference and a pitch", "fin": "a fin command",
+            "spectrum": "a pitch rate or a fin command", "timing": "a fin command or an Imu topic"}
 
 
 def _topics_needed(o: AnalysisOptions) -> list[str]:
-    specs = [o.pitch, o.rate, o.reference, o.command, o.deflection, o.imu, *_FALLBACK.values()]
+    specs = [o.pitch, o.rate, o.reference, o.command, o.deflection, o.imu]
     return sorted({parse_spec(s)[0] for s in specs})
 
 
-def sample_times(log: Log, topic: str, o: AnalysisOptions):
-    """Sample times [ns] of an unstamped topic from its publisher's sequence numbers, or None.
-
-    In sim time the graph's nodes count samples (docs/topics.md): the i-th message on a
-    physics topic is for t0 + i dt, on a controller topic for t0 + k Ts. The sequence
-    number is that i + 1 (DDS counts from 1), so the times are exact even if a message
-    was lost; t0 and Ts come from the Imu stamps, dt = Ts / (physics steps per tick).
-    'auto' uses this for the topics of ``COUNTED`` in a sim-time recording of this
-    package's recorder; 'stamp' never; 'sequence' always (for those topics).
-    """
-    if o.times == "stamp" or topic not in COUNTED:
-        return None
-    rec = log.custom_data.get("dmpc_pitch.recorder")
-    if o.times == "auto" and not (isinstance(rec, dict) and rec.get("clock") == "sim"):
-        return None
-    imu = log.series.get(parse_spec(o.imu)[0])
-    s = log.series[topic]
-    if imu is None or len(imu) < 3 or not len(s) or not np.all(s.sequence > 0):
-        return None
-    st = np.sort(imu.stamp_ns)
-    Ts = float(np.median(np.diff(st)))
-    kind, offset = COUNTED[topic]
-    period = Ts
-    if kind == "physics":
-        ref = log.series.get("/pitch/true", s)
-        span = (st[-1] - st[0]) / Ts
-        per_tick = round((int(ref.sequence.max()) - 1) / span) if span > 0 else 1
-        period = Ts / max(per_tick, 1)
-    return (int(st[0]) + (s.sequence.astype(np.int64) - 1 + offset) * period).astype(np.int64)
+def _explicit(o: AnalysisOptions) -> set:
+    """The signal options set to something else than their defaults."""
+    return {n for n in _SIGNALS if getattr(o, n) != getattr(_DEFAULTS, n)}
 
 
-def _increasing(t, v, name: str, notes: list):
-    """Sorted by time; of samples with the same time the last one is kept (noted)."""
-    t = np.asarray(t, dtype=np.int64)
-    order = np.argsort(t, kind="stable")
-    t, v = t[order], np.asarray(v)[order]
-    keep = np.append(t[1:] != t[:-1], True)
-    if not keep.all():
-        notes.append(f"{name}: {int(np.count_nonzero(~keep))} samples share a time with the next; "
-                     "the later one is used")
-    return t[keep], v[keep]
+def _read(path, o: AnalysisOptions, notes: list) -> tuple[Log, str | None]:
+    """The log (the topics the options name, plus the Imu found by type) and the Imu topic."""
+    needed = _topics_needed(o)
+    if storage_of(path) == "ulog":
+        from .ulog import read_ulog_log
 
-
-def _sig(log: Log, o: AnalysisOptions, name: str, notes: list, required: bool):
-    """(t_ns, values) of option ``name``; the default falls back; None if optional+absent."""
-    spec = getattr(o, name)
-    try:
-        t, v = signal(log, spec)
-        seq_t = sample_times(log, parse_spec(spec)[0], o)
-        if seq_t is not None:
-            t = seq_t
-            note = "times: sample times from the publishers' sequence numbers (sim-time recording)"
-            if note not in notes:
-                notes.append(note)
-        return _increasing(t, v, name, notes)
-    except LogError as exc:
-        fb = _FALLBACK.get(name)
-        if fb and spec == getattr(_DEFAULTS, name):
-            try:
-                out = signal(log, fb)
-                notes.append(f"{name}: {spec} not recorded, used {fb}")
-                return _increasing(*out, name, notes)
-            except LogError:
-                pass
-        if required:
-            raise
-        notes.append(f"{name}: {exc}")
-        return None
+        log = read_ulog_log(path, o.allow_truncated)
+    else:
+        log = read_log(path, {t: () for t in needed})
+    explicit = _explicit(o)
+    for name in explicit - {"imu"}:                 # a topic asked for by name must be there
+        log.get(parse_spec(getattr(o, name))[0])
+    imu = find_imu(log, o.imu, "imu" in explicit, notes)
+    if imu is not None and imu not in log.series:
+        log = read_log(path, {t: () for t in [*needed, imu]})
+    return log, imu
 
 
 def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> tuple[dict, dict]:
-    """``(numbers, arrays)``: the JSON-able results and the signals behind the plots."""
+    """``(numbers, arrays)``: the JSON-able results and the signals behind the plots.
+
+    The report holds the sections the log supports (``SECTIONS``); ``numbers['omitted']``
+    says which were left out and why. LogError if the log has no telemetry at all."""
     o = options or AnalysisOptions()
     if o.times not in TIMES:
         raise LogError(f"times = {o.times!r}: expected one of {', '.join(TIMES)}")
     t_start = time.perf_counter()
-    log = read_log(path, {t: () for t in _topics_needed(o)})
-    t_read = time.perf_counter() - t_start
     notes: list[str] = []
-    ref = _sig(log, o, "reference", notes, True)
-    pitch = _sig(log, o, "pitch", notes, True)
-    cmd = _sig(log, o, "command", notes, True)
-    rate = _sig(log, o, "rate", notes, False)
-    defl = _sig(log, o, "deflection", notes, False)
-    imu_topic = parse_spec(o.imu)[0]
-    imu = log.series.get(imu_topic)
-    if imu is None:
-        notes.append(f"imu: no topic {imu_topic!r}: no sensor timing or latency")
-    t0 = int(ref[0][0]) if len(ref[0]) else log.start_ns
+    log, imu_topic = _read(path, o, notes)
+    t_read = time.perf_counter() - t_start
+    imu_spec = imu_topic or parse_spec(o.imu)[0]
+
+    def get(name):
+        spec = getattr(o, name)
+        fb = f"{imu_topic}:{name}" if imu_topic and name in _FALLBACK and spec == getattr(_DEFAULTS, name) \
+            else None
+        return sig(log, spec, name, notes, fb, o.times, imu_spec)
+
+    ref, pitch, cmd, rate, defl = (get(n) for n in ("reference", "pitch", "command", "rate", "deflection"))
+    imu = log.series.get(imu_topic) if imu_topic else None
+    if imu is None and pitch is None and cmd is None:
+        have = ", ".join(f"{t} ({m}, {n})" for t, (m, n) in sorted(log.available.items()) if n)
+        raise LogError(f"{Path(log.path).name}: no telemetry: no sensor_msgs/Imu topic, no pitch "
+                       f"({o.pitch}) and no fin command ({o.command}); "
+                       + (f"it has {have}" if have else "it has no messages"))
+    omitted: dict = {}
+    t0 = int(ref[0][0]) if ref is not None and len(ref[0]) else (
+        int(np.min(imu.stamp_ns)) if imu is not None and len(imu) else
+        int(pitch[0][0]) if pitch is not None and len(pitch[0]) else log.start_ns)
 
     def rel(ts):
         return (np.asarray(ts, dtype=np.int64) - t0) / 1e9
 
-    t_ref, w = rel(ref[0]), ref[1]
-    t_p, y = rel(pitch[0]), pitch[1]
-    t_u, u = rel(cmd[0]), cmd[1]
-    arrays = dict(t0_ns=t0, reference=(t_ref, w), pitch=(t_p, y), command=(t_u, u))
-    out: dict = dict(file=str(log.path), label=o.label or Path(log.path).stem,
-                     options=asdict(o), notes=notes)
+    arrays: dict = dict(t0_ns=t0)
+    out: dict = dict(file=str(log.path), label=o.label or Path(log.path).stem, storage=log.storage,
+                     options=asdict(o), notes=notes, omitted=omitted)
     out["recording"] = _recording_facts(log, o)
+    if imu is not None and len(imu):
+        out["telemetry"] = _telemetry(log, imu, o, ref, rel, arrays, notes)
+    else:
+        omitted["telemetry"] = f"no sensor_msgs/Imu topic ({parse_spec(o.imu)[0]})"
 
     # steps and tracking
-    y0 = float(y[0]) if y.size else 0.0
-    steps = flight.detect_steps(t_ref, w, y0=y0)
-    out["steps"] = flight.step_table(t_p, y, steps, o.settling_band)
-    out["tracking"] = flight.tracking(t_p, y, t_ref, w)
+    if pitch is not None:
+        arrays["pitch"] = (rel(pitch[0]), pitch[1])
+    if ref is not None:
+        arrays["reference"] = (rel(ref[0]), ref[1])
+    if ref is not None and pitch is not None:
+        t_p, y = arrays["pitch"]
+        t_ref, w = arrays["reference"]
+        steps = flight.detect_steps(t_ref, w, y0=float(y[0]) if y.size else 0.0)
+        out["steps"] = flight.step_table(t_p, y, steps, o.settling_band)
+        out["tracking"] = flight.tracking(t_p, y, t_ref, w)
+    else:
+        why = f"no reference ({parse_spec(o.reference)[0]})" if ref is None else \
+            f"no pitch ({parse_spec(o.pitch)[0]}, nor an Imu orientation)"
+        omitted["steps"] = omitted["tracking"] = why
 
     # fins
+    if cmd is not None:
+        t_u, u = rel(cmd[0]), cmd[1]
+        arrays["command"] = (t_u, u)
+        out["fin"] = _fins(o, t_u, u, defl, rel, arrays)
+    else:
+        omitted["fin"] = f"no fin command ({parse_spec(o.command)[0]})"
+
+    # spectra and the oscillation measure
+    spec = dict(cutoff_hz=o.cutoff_hz)
+    if rate is not None:
+        t_q, q = rel(rate[0]), rate[1]
+        arrays["rate"] = (t_q, q)
+        spec["rate"] = flight.oscillation(t_q, q, o.cutoff_hz)
+    if cmd is not None:
+        spec["command"] = flight.oscillation(*arrays["command"], o.cutoff_hz)
+    if rate is not None or cmd is not None:
+        out["spectrum"] = spec
+    else:
+        omitted["spectrum"] = "no pitch rate and no fin command"
+
+    # timing
+    if cmd is not None or imu is not None:
+        out["timing"] = _timing(log, o, cmd, imu, rel, arrays, notes)
+    else:
+        omitted["timing"] = "no fin command and no Imu"
+    for name, why in omitted.items():
+        notes.append(f"{name}: left out: {why}")
+    out["read_s"] = t_read
+    out["analyze_s"] = time.perf_counter() - t_start
+    return _clean(out), arrays
+
+
+def _fins(o: AnalysisOptions, t_u, u, defl, rel, arrays) -> dict:
     fin = dict(limit_rad=o.limit_rad)
     try:
         fin["command"] = metrics.fin_metrics(t_u, u, o.limit_rad)
@@ -183,49 +196,82 @@ def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> 
             fin["deflection"] = dict(error=str(exc))
         fin["deflection_vs_command"] = flight.command_vs_deflection(t_u, u, t_d, d)
         fin["deflection_exceeds_limit"] = bool(d.size and np.max(np.abs(d)) > o.limit_rad * (1 + 1e-6))
-    out["fin"] = fin
+    return fin
 
-    # spectra and the oscillation measure
-    spec = dict(cutoff_hz=o.cutoff_hz)
-    if rate is not None:
-        t_q, q = rel(rate[0]), rate[1]
-        arrays["rate"] = (t_q, q)
-        spec["rate"] = flight.oscillation(t_q, q, o.cutoff_hz)
-    spec["command"] = flight.oscillation(t_u, u, o.cutoff_hz)
-    out["spectrum"] = spec
 
-    # timing
-    Ts_ns = int(round(o.Ts_s * 1e9)) if o.Ts_s > 0 else _imu_period_ns(log, o)
+def _telemetry(log: Log, imu, o: AnalysisOptions, ref, rel, arrays: dict, notes: list) -> dict:
+    """The telemetry review: the stream's timing and what the controller's rules did to it."""
+    from .controller import build_controller
+    from .telemetry_review import review, stream_facts
+
+    facts = stream_facts(imu.stamp_ns, imu.log_time_ns)
+    facts["topic"] = imu.topic
+    facts["undecodable"] = int(log.undecodable.get(imu.topic, 0))
+    if "orientation.w" not in imu.fields:
+        facts["error"] = "the Imu fields were not decoded"
+        return facts
+    ctl = build_controller(o.controller)
+    r = review(imu, ctl.law, ctl.limit_rad, ctl.Ts_s, ctl.supervisor, ctl.telemetry,
+               reference=ref, hold_first_pitch=True)
+    c = r.counts
+    facts["rules"] = dict(controller=o.controller, config=[Path(f).name for f in ctl.files],
+                          law_rate_hz=1.0 / ctl.Ts_s)
+    facts["accepted"] = int(c.get("accepted", 0))
+    facts["refused"] = r.refused
+    facts["refused_total"] = int(sum(r.refused.values()))
+    for k in ("law_ticks", "held_ticks", "between_ticks", "watchdog_trips", "rate_low_trips",
+              "failsafe_ticks", "recoveries", "stamp_resyncs"):
+        facts[k] = int(c.get(k, 0))
+    facts["saturation_time_s"] = float(c.get("saturation_time_s", 0.0))
+    facts["source_rate_hz"] = c.get("telemetry_source_rate_hz")
+    if r.held_reference_rad is not None and ref is None:
+        facts["reference"] = f"held at the first valid pitch {r.held_reference_rad:.4g} rad (no reference)"
+    facts["events"] = [dict(t_s=float(rel(t)), level=LEVEL_NAMES[lvl], text=txt)
+                       for t, lvl, txt in r.events[:20]]
+    facts["events_total"] = len(r.events)
+    t_m, th = signal(log, f"{imu.topic}:pitch")
+    _, q = signal(log, f"{imu.topic}:rate")
+    arrays["imu_pitch"] = (rel(t_m), th)
+    arrays["imu_rate"] = (rel(t_m), q)
+    arrays["imu_interval_ms"] = np.diff(np.sort(imu.stamp_ns)) / 1e6
+    bad = r.reasons != ""
+    arrays["imu_refused"] = (rel(r.stamp_ns[bad]), r.reasons[bad])
+    return facts
+
+
+def _timing(log: Log, o: AnalysisOptions, cmd, imu, rel, arrays: dict, notes: list) -> dict:
+    Ts_ns = int(round(o.Ts_s * 1e9)) if o.Ts_s > 0 else _imu_period_ns(imu)
+    timing: dict = {}
+    if cmd is not None:
+        timing["command_period"] = flight.periods(cmd[0], Ts_ns)
+        arrays["command_period_ms"] = np.diff(np.asarray(cmd[0], dtype=np.int64)) / 1e6
+    if imu is None or not len(imu):
+        return timing
+    timing["sensor_period"] = flight.periods(imu.stamp_ns, Ts_ns)
+    if "orientation.w" in imu.fields:
+        t_m, pm = signal(log, f"{imu.topic}:pitch")
+        arrays["pitch_measured"] = (rel(t_m), pm)
+    if cmd is None:
+        return timing
     cmd_series = log.get(parse_spec(o.command)[0])
-    timing = dict(command_period=flight.periods(cmd[0], Ts_ns))
-    if imu is not None and len(imu):
-        timing["sensor_period"] = flight.periods(imu.stamp_ns, Ts_ns)
-        lat_pub, lp = flight.latency(cmd_series.publish_time_ns, imu.stamp_ns)
-        live = _received_live(log, cmd_series, notes)
-        lat_rec, lr = flight.latency(cmd_series.log_time_ns[live], imu.stamp_ns)
-        rec = log.custom_data.get("dmpc_pitch.recorder")
-        if isinstance(rec, dict) and rec.get("clock") == "sim":
-            # the simulated time at sending runs ahead of the samples (lockstep): no count
-            for x in (lat_pub, lat_rec):
-                x.pop("commands_without_new_sample", None)
-        timing["latency_to_command_sent"] = lat_pub
-        timing["latency_to_command_received"] = lat_rec
-        arrays["latency_ms"] = lp
-        t_m, pm = signal(log, f"{imu_topic}:pitch") if "orientation.w" in imu.fields else (None, None)
-        if t_m is not None:
-            arrays["pitch_measured"] = (rel(t_m), pm)
-    arrays["command_period_ms"] = np.diff(np.asarray(cmd[0], dtype=np.int64)) / 1e6
-    out["timing"] = timing
-    out["read_s"] = t_read
-    out["analyze_s"] = time.perf_counter() - t_start
-    return _clean(out), arrays
+    lat_pub, lp = flight.latency(cmd_series.publish_time_ns, imu.stamp_ns)
+    live = received_live(log, cmd_series, notes)
+    lat_rec, _lr = flight.latency(cmd_series.log_time_ns[live], imu.stamp_ns)
+    rec = log.recorder
+    if rec is not None and rec.sim_time:
+        # the simulated time at sending runs ahead of the samples (lockstep): no count
+        for x in (lat_pub, lat_rec):
+            x.pop("commands_without_new_sample", None)
+    timing["latency_to_command_sent"] = lat_pub
+    timing["latency_to_command_received"] = lat_rec
+    arrays["latency_ms"] = lp
+    return timing
 
 
-def _imu_period_ns(log: Log, o: AnalysisOptions) -> int:
+def _imu_period_ns(imu) -> int:
     """The controller period from the Imu stamps (median step), else the default Ts."""
     from ..core.params import TimingParams
 
-    imu = log.series.get(parse_spec(o.imu)[0])
     if imu is not None and len(imu) > 2:
         step = float(np.median(np.diff(np.sort(imu.stamp_ns))))
         if step > 0:
@@ -240,23 +286,6 @@ def analyze(path: Path | str, options: AnalysisOptions | dict | None = None) -> 
     return analyze_arrays(path, options)[0]
 
 
-def _received_live(log: Log, s, notes: list) -> np.ndarray:
-    """Mask of the messages of ``s`` whose receive time is a live delivery: in a real-time
-    recording of this package's recorder, what it got from the publisher's history when
-    it matched late (sent up to ``history_sent_until_ns``) arrived whenever it matched."""
-    rec = log.custom_data.get("dmpc_pitch.recorder")
-    live = np.ones(len(s), dtype=bool)
-    if not (isinstance(rec, dict) and rec.get("clock") == "system"):
-        return live
-    until = (rec.get("topics", {}).get(s.topic) or {}).get("history_sent_until_ns") or 0
-    if until:
-        live = s.publish_time_ns > until
-        notes.append(f"latency to command received: {int(np.count_nonzero(~live))} {s.topic} messages "
-                     "sent before the recorder matched (delivered later from the publisher's history) "
-                     "left out")
-    return live
-
-
 def _recording_facts(log: Log, o: AnalysisOptions) -> dict:
     topics = {}
     for t, s in log.series.items():
@@ -265,17 +294,20 @@ def _recording_facts(log: Log, o: AnalysisOptions) -> dict:
                          sequence_gaps=flight.sequence_gaps(s.sequence),
                          before_first=flight.before_first(s.sequence))
     ends = [(int(s.log_time_ns[0]), int(s.log_time_ns[-1])) for s in log.series.values() if len(s)]
-    rec = log.custom_data.get("dmpc_pitch.recorder")
-    facts = dict(topics=topics, all_topics={t: dict(type=m, count=n) for t, (m, n) in log.available.items()},
+    rec = log.recorder
+    facts = dict(storage=log.storage, topics=topics,
+                 all_topics={t: dict(type=m, count=n) for t, (m, n) in log.available.items()},
                  duration_s=(max(e for _, e in ends) - min(s for s, _ in ends)) / 1e9 if ends else 0.0,
                  dropped_by_sequence=sum(v["sequence_gaps"] for v in topics.values()),
-                 before_first=sum(v["before_first"] for v in topics.values()))
-    if isinstance(rec, dict):
-        facts["recorder"] = dict(clock=rec.get("clock"),
-                                 dropped=sum(v.get("dropped", 0) for v in rec.get("topics", {}).values()),
-                                 received=sum(v.get("received", 0) for v in rec.get("topics", {}).values()))
+                 before_first=sum(v["before_first"] for v in topics.values()),
+                 undecodable=dict(log.undecodable))
+    if rec is not None:
+        facts["recorder"] = dict(clock=rec.clock, dropped=rec.total("dropped"),
+                                 received=rec.total("received"))
     if "dmpc_pitch.finish_bag" in log.custom_data:
         facts["finished_by"] = log.custom_data["dmpc_pitch.finish_bag"]
+    if "dmpc_pitch.ulog" in log.custom_data:
+        facts["ulog"] = log.custom_data["dmpc_pitch.ulog"]
     return facts
 
 
@@ -310,7 +342,8 @@ def _decimate(t, x, n_max=20000):
 
 
 def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
-    """pitch.png, rate.png, fins.png, spectra.png, timing.png; overlaid for several recordings."""
+    """pitch.png, telemetry.png, rate.png, fins.png, spectra.png, timing.png, each where the
+    recordings have its signals; overlaid for several recordings."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -325,18 +358,26 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
         plt.close(fig)
         names.append(name)
 
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for i, (num, arr) in enumerate(results):
-        c = colors[i % len(colors)]
-        ax.plot(*_decimate(*arr["pitch"]), color=c, label=f"{num['label']}: pitch")
-        if "pitch_measured" in arr:
-            ax.plot(*_decimate(*arr["pitch_measured"]), color=c, ls=":", lw=0.8,
-                    label=f"{num['label']}: measured")
-    ax.step(*_decimate(*results[0][1]["reference"]), where="post", color="k", lw=0.8, label="reference")
-    ax.set(xlabel="t [s]", ylabel="pitch [rad]", title="Pitch vs reference")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    save(fig, "pitch.png")
+    if any("pitch" in a for _, a in results):
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for i, (num, arr) in enumerate(results):
+            c = colors[i % len(colors)]
+            if "pitch" in arr:
+                ax.plot(*_decimate(*arr["pitch"]), color=c, label=f"{num['label']}: pitch")
+            if "pitch_measured" in arr:
+                ax.plot(*_decimate(*arr["pitch_measured"]), color=c, ls=":", lw=0.8,
+                        label=f"{num['label']}: measured")
+        refs = [a["reference"] for _, a in results if "reference" in a]
+        if refs:
+            ax.step(*_decimate(*refs[0]), where="post", color="k", lw=0.8, label="reference")
+        ax.set(xlabel="t [s]", ylabel="pitch [rad] (nose-up +)",
+               title="Pitch vs reference" if refs else "Pitch (no reference in the log)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        save(fig, "pitch.png")
+
+    if any("imu_pitch" in a for _, a in results):
+        _plot_telemetry(plt, results, colors, save)
 
     if any("rate" in a for _, a in results):
         fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -348,24 +389,65 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
         ax.legend(fontsize=8)
         save(fig, "rate.png")
 
+    if any("command" in a for _, a in results):
+        _plot_fins(plt, results, colors, save)
+    if any("rate" in a or "command" in a for _, a in results):
+        _plot_spectra(plt, results, colors, save)
+    if any(np.asarray(a.get("command_period_ms", [])).size or "latency_ms" in a for _, a in results):
+        _plot_timing(plt, results, colors, save)
+    return names
+
+
+def _plot_telemetry(plt, results, colors, save) -> None:
+    """The Imu stream in the paper's signs, with the samples the rules refused, and its intervals."""
+    fig, axs = plt.subplots(3, 1, figsize=(9, 7.5), height_ratios=(3, 2.2, 2))
+    for i, (num, arr) in enumerate(results):
+        if "imu_pitch" not in arr:
+            continue
+        c = colors[i % len(colors)]
+        axs[0].plot(*_decimate(*arr["imu_pitch"]), color=c, lw=0.9, label=f"{num['label']}: Theta")
+        axs[1].plot(*_decimate(*arr["imu_rate"]), color=c, lw=0.9, label=f"{num['label']}: Q")
+        t_bad, why = arr["imu_refused"]
+        if len(t_bad):
+            t_p, th = arr["imu_pitch"]
+            y = np.interp(t_bad, t_p, th) if t_p.size else np.zeros(len(t_bad))
+            axs[0].plot(t_bad, y, "x", color="r", ms=4, label=f"{num['label']}: refused ({len(t_bad)})")
+        iv = arr["imu_interval_ms"]
+        if iv.size:
+            axs[2].hist(iv, bins=80, color=c, alpha=0.6, label=num["label"])
+    axs[0].set(xlabel="t [s]", ylabel="Theta [rad] (nose-up +)", title="Telemetry: pitch from the Imu "
+               "orientation (as the controller reads it)")
+    axs[1].set(xlabel="t [s]", ylabel="Q [rad/s] (nose-up +)", title="Telemetry: pitch rate")
+    axs[2].set(xlabel="interval between stamps [ms]", ylabel="count", title="Telemetry: sample intervals")
+    axs[2].set_yscale("log")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    save(fig, "telemetry.png")
+
+
+def _plot_fins(plt, results, colors, save) -> None:
     fig, ax = plt.subplots(figsize=(9, 4))
     for i, (num, arr) in enumerate(results):
+        if "command" not in arr:
+            continue
         c = colors[i % len(colors)]
         ax.step(*_decimate(*arr["command"]), where="post", color=c, lw=0.9, label=f"{num['label']}: command")
         if "deflection" in arr:
             ax.plot(*_decimate(*arr["deflection"]), color=c, ls="--", lw=0.9,
                     label=f"{num['label']}: deflection")
-    lim = results[0][0]["fin"]["limit_rad"]
+    lim = next(num["fin"]["limit_rad"] for num, _a in results if "fin" in num)
     for s in (1, -1):
         ax.axhline(s * lim, color="r", lw=0.8, ls=":")
     for i, (_num, arr) in enumerate(results):         # the largest command, marked: a spike at
-        t, u = arr["command"]                          # t = 0 would hide on the axis otherwise
+        t, u = arr.get("command", ((), ()))            # t = 0 would hide on the axis otherwise
         if len(u):
             k = int(np.argmax(np.abs(u)))
             ax.plot([t[k]], [u[k]], marker="o", ms=5, mfc="none", color=colors[i % len(colors)])
             ax.annotate(f"{u[k]:+.3g} rad at {t[k]:.2f} s", (t[k], u[k]), textcoords="offset points",
                         xytext=(8, -12 if u[k] < 0 else 6), fontsize=7, color=colors[i % len(colors)])
-    t_all = np.concatenate([a["command"][0] for _, a in results if len(a["command"][0])] or [np.zeros(1)])
+    t_all = np.concatenate([a["command"][0] for _, a in results if "command" in a and len(a["command"][0])]
+                           or [np.zeros(1)])
     span = float(t_all.max() - t_all.min()) or 1.0
     ax.set_xlim(float(t_all.min()) - 0.02 * span, float(t_all.max()) + 0.02 * span)
     ax.set_ylim(-1.25 * lim, 1.25 * lim)
@@ -374,6 +456,8 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
     ax.legend(fontsize=8)
     save(fig, "fins.png")
 
+
+def _plot_spectra(plt, results, colors, save) -> None:
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
     top = {0: 0.0, 1: 0.0}
     for i, (num, arr) in enumerate(results):
@@ -391,19 +475,22 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
     for j, ax in enumerate(axs):                    # nine decades below the peak, not the rounding floor
         if top[j] > 0:
             ax.set_ylim(top[j] * 1e-9, top[j] * 3)
-    cut = results[0][0]["spectrum"]["cutoff_hz"]
+    cut = results[0][0]["options"]["cutoff_hz"]
     for ax, title in zip(axs, ("Pitch-rate spectrum", "Fin-command spectrum"), strict=True):
         ax.axvline(cut, color="r", ls=":", lw=0.8)
         ax.set_title(title + f" (oscillation above {cut:g} Hz)", fontsize=9)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     save(fig, "spectra.png")
 
+
+def _plot_timing(plt, results, colors, save) -> None:
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.8))
     drawn = [False, False]
     for i, (num, arr) in enumerate(results):
         c = colors[i % len(colors)]
-        per = arr["command_period_ms"]
+        per = np.asarray(arr.get("command_period_ms", []))
         sim = (num["recording"].get("recorder") or {}).get("clock") == "sim"
         if per.size and np.ptp(per) > 0:
             axs[0].hist(per, bins=60, color=c, alpha=0.6, label=num["label"])
@@ -426,7 +513,6 @@ def plot_all(results: list[tuple[dict, dict]], out_dir: Path) -> list[str]:
             ax.set_xticks([])
             ax.set_yticks([])
     save(fig, "timing.png")
-    return names
 
 
 def markdown(results: list[dict], images: list[str]) -> str:
@@ -451,23 +537,31 @@ def markdown(results: list[dict], images: list[str]) -> str:
             return _f(v, fmt, scale) if not isinstance(v, str) else v
         return get
 
+    def has(key):
+        return any(key in r for r in results)
+
     table("Recording", [
         ("file", lambda r: f"`{Path(r['file']).name}`"),
+        ("storage", g("recording", "storage")),
         ("duration [s]", g("recording", "duration_s", fmt="{:.1f}")),
         ("topics", lambda r: ", ".join(f"{t} ({v['count']})" for t, v in r["recording"]["topics"].items())),
         ("dropped (sequence gaps in the file)", g("recording", "dropped_by_sequence", fmt="{:d}")),
         ("sent before the first recorded (sequence numbers)", g("recording", "before_first", fmt="{:d}")),
         ("dropped (recorder's count)", g("recording", "recorder", "dropped", fmt="{:d}")),
         ("clock", g("recording", "recorder", "clock")),
+        ("messages that did not decode (skipped)", lambda r: ", ".join(
+            f"{t}: {n}" for t, n in r["recording"].get("undecodable", {}).items()) or "0"),
     ])
-    n_steps = max(len(r["steps"]) for r in results)
+    if has("telemetry"):
+        _telemetry_table(table, g)
+    n_steps = max((len(r.get("steps", [])) for r in results), default=0)
     rows = []
     for i in range(min(n_steps, 12)):
         def step(key, i=i, fmt="{:.4g}", scale=1.0):
-            return lambda r: _f(r["steps"][i].get(key), fmt, scale) if i < len(r["steps"]) else "-"
+            return lambda r: _f(r["steps"][i].get(key), fmt, scale) if i < len(r.get("steps", [])) else "-"
         rows += [(f"step {i + 1}: t [s], {'from -> to'}", lambda r, i=i: (
                     f"{r['steps'][i]['t_step_s']:.2f}: {r['steps'][i]['from_rad']:.3g} -> "
-                    f"{r['steps'][i]['to_rad']:.3g}") if i < len(r["steps"]) else "-"),
+                    f"{r['steps'][i]['to_rad']:.3g}") if i < len(r.get("steps", [])) else "-"),
                  (f"step {i + 1}: rise time [s]", step("rise_time_s")),
                  (f"step {i + 1}: settling time [s] ({results[0]['options']['settling_band']:.0%})",
                   step("settling_time_s")),
@@ -475,7 +569,79 @@ def markdown(results: list[dict], images: list[str]) -> str:
                  (f"step {i + 1}: steady-state error [mrad]", step("ss_error_rad", fmt="{:.3g}", scale=1e3))]
     if n_steps > 12:
         rows.append(("further steps", lambda r: f"{max(0, len(r['steps']) - 12)} more in report.json"))
-    table("Steps", rows)
+    if has("steps"):
+        table("Steps", rows)
+    if has("tracking") or has("fin"):
+        _fin_table(table, g)
+    if has("spectrum"):
+        cut = results[0]["options"]["cutoff_hz"]
+        table(f"Oscillation (energy above {cut:g} Hz, analysis.metrics)", [
+            ("pitch-rate energy [(rad/s)^2 s]", g("spectrum", "rate", "energy")),
+            ("pitch-rate dominant frequency [Hz]", g("spectrum", "rate", "dominant_hz")),
+            ("fin-command energy [rad^2 s]", g("spectrum", "command", "energy")),
+            ("fin-command dominant frequency [Hz]", g("spectrum", "command", "dominant_hz")),
+        ])
+    if has("timing"):
+        _timing_table(table, g)
+    left = [f"- {r['label']}: {name}: {why}" for r in results for name, why in r.get("omitted", {}).items()]
+    if left:
+        lines += ["## Left out (the log does not have what they need)", "", *left, ""]
+    notes = [f"- {r['label']}: {n}" for r in results for n in r["notes"] if ": left out: " not in n]
+    if notes:
+        lines += ["## Notes", "", *notes, ""]
+    lines += ["## Plots", ""] + [f"![{n[:-4]}]({n})" for n in images] + [""]
+    lines += ["Definitions: `dmpc_pitch/analysis/metrics.py` (steps, fins, oscillation), "
+              "`dmpc_pitch/analysis/flight.py` (timing, latency) and "
+              "`dmpc_pitch/analysis/telemetry_review.py` (the telemetry rules). Times: Imu header "
+              "stamps; unstamped topics at their send times, or in a sim-time recording at their "
+              "sample times (sequence numbers); see docs/recording.md.", ""]
+    return "\n".join(lines)
+
+
+def _telemetry_table(table, g) -> None:
+    def refused(r):
+        t = r.get("telemetry") or {}
+        if "refused" not in t:
+            return "-"
+        return ", ".join(f"{k} {v}" for k, v in t["refused"].items()) or "none"
+
+    def gaps(r):
+        gp = (r.get("telemetry") or {}).get("gaps")
+        if not gp:
+            return "-"
+        if not gp["count"]:
+            return f"none (> {gp['threshold_ms']:.3g} ms)"
+        return (f"{gp['count']} (> {gp['threshold_ms']:.3g} ms); longest {gp['longest_ms']:.4g} ms "
+                f"at {gp['longest_at_s']:.2f} s")
+
+    table("Telemetry (the Imu stream, and what the controller's rules did to each sample)", [
+        ("topic", g("telemetry", "topic")),
+        ("samples", g("telemetry", "samples", fmt="{:d}")),
+        ("rate [Hz] (delivered / source)", lambda r: "{} / {}".format(
+            g("telemetry", "rate_hz", fmt="{:.4g}")(r), g("telemetry", "source_rate_hz", fmt="{:.4g}")(r))),
+        ("interval p1 / p50 / p99 [ms]", lambda r: " / ".join(
+            g("telemetry", "interval_ms", k, fmt="{:.4g}")(r) for k in ("p1", "p50", "p99"))),
+        ("interval max [ms]", g("telemetry", "interval_ms", "max", fmt="{:.4g}")),
+        ("gaps", gaps),
+        ("log time - stamp: min / median / max [s]", lambda r: " / ".join(
+            g("telemetry", "clock_offset_s", k, fmt="{:.6g}")(r) for k in ("min", "median", "max"))),
+        ("rules of", lambda r: "{} ({})".format(g("telemetry", "rules", "controller")(r), ", ".join(
+            (r.get("telemetry") or {}).get("rules", {}).get("config", [])))),
+        ("accepted", g("telemetry", "accepted", fmt="{:d}")),
+        ("refused, by reason", refused),
+        ("did not decode", g("telemetry", "undecodable", fmt="{:d}")),
+        ("law ticks / held ticks (at the law's Ts)", lambda r: "{} / {}".format(
+            g("telemetry", "law_ticks", fmt="{:d}")(r), g("telemetry", "held_ticks", fmt="{:d}")(r))),
+        ("samples between ticks (faster than the law)", g("telemetry", "between_ticks", fmt="{:d}")),
+        ("watchdog trips / too-slow trips", lambda r: "{} / {}".format(
+            g("telemetry", "watchdog_trips", fmt="{:d}")(r),
+            g("telemetry", "rate_low_trips", fmt="{:d}")(r))),
+        ("ticks at the safe value", g("telemetry", "failsafe_ticks", fmt="{:d}")),
+        ("time base resyncs", g("telemetry", "stamp_resyncs", fmt="{:d}")),
+    ])
+
+
+def _fin_table(table, g) -> None:
     table("Tracking and fins", [
         ("tracking error RMS [mrad]", g("tracking", "rms_rad", fmt="{:.4g}", scale=1e3)),
         ("tracking error max [mrad]", g("tracking", "max_abs_rad", fmt="{:.4g}", scale=1e3)),
@@ -487,13 +653,16 @@ def markdown(results: list[dict], images: list[str]) -> str:
         ("deflection - command RMS [mrad]", g("fin", "deflection_vs_command", "rms_rad", scale=1e3)),
         ("deflection lag (least RMS) [ms]", g("fin", "deflection_vs_command", "best_lag_s", scale=1e3)),
     ])
-    cut = results[0]["spectrum"]["cutoff_hz"]
-    table(f"Oscillation (energy above {cut:g} Hz, analysis.metrics)", [
-        ("pitch-rate energy [(rad/s)^2 s]", g("spectrum", "rate", "energy")),
-        ("pitch-rate dominant frequency [Hz]", g("spectrum", "rate", "dominant_hz")),
-        ("fin-command energy [rad^2 s]", g("spectrum", "command", "energy")),
-        ("fin-command dominant frequency [Hz]", g("spectrum", "command", "dominant_hz")),
-    ])
+
+
+def _timing_table(table, g) -> None:
+    def lat(keys, which):
+        def get(r):
+            if ((r.get("recording") or {}).get("recorder") or {}).get("clock") == "sim":
+                return "sim time: not measured"
+            return " / ".join(g("timing", which, k)(r) for k in keys)
+        return get
+
     table("Timing", [
         ("controller period p50 / p99 [ms]", lambda r: "{} / {}".format(
             g("timing", "command_period", "p50_ms")(r), g("timing", "command_period", "p99_ms")(r))),
@@ -502,22 +671,13 @@ def markdown(results: list[dict], images: list[str]) -> str:
         ("sensor period p50 / p99 [ms]", lambda r: "{} / {}".format(
             g("timing", "sensor_period", "p50_ms")(r), g("timing", "sensor_period", "p99_ms")(r))),
         ("sensor missed ticks", g("timing", "sensor_period", "missed_ticks", fmt="{:d}")),
-        ("sensor stamp -> command sent p50 / p99 / max [ms]", lambda r: " / ".join(
-            g("timing", "latency_to_command_sent", k)(r) for k in ("p50_ms", "p99_ms", "max_ms"))),
-        ("sensor stamp -> command received p50 / p99 [ms]", lambda r: " / ".join(
-            g("timing", "latency_to_command_received", k)(r) for k in ("p50_ms", "p99_ms"))),
+        ("sensor stamp -> command sent p50 / p99 / max [ms]",
+         lat(("p50_ms", "p99_ms", "max_ms"), "latency_to_command_sent")),
+        ("sensor stamp -> command received p50 / p99 [ms]",
+         lat(("p50_ms", "p99_ms"), "latency_to_command_received")),
         ("commands answering no new sample (watchdog, before / after the loop)",
          g("timing", "latency_to_command_sent", "commands_without_new_sample", fmt="{:d}")),
     ])
-    notes = [f"- {r['label']}: {n}" for r in results for n in r["notes"]]
-    if notes:
-        lines += ["## Notes", "", *notes, ""]
-    lines += ["## Plots", ""] + [f"![{n[:-4]}]({n})" for n in images] + [""]
-    lines += ["Definitions: `dmpc_pitch/analysis/metrics.py` (steps, fins, oscillation) and "
-              "`dmpc_pitch/analysis/flight.py` (timing, latency). Times: Imu header stamps; unstamped "
-              "topics at their send times, or in a sim-time recording at their sample times "
-              "(sequence numbers); see docs/recording.md.", ""]
-    return "\n".join(lines)
 
 
 def write_report(paths: list, out_dir: Path | str, options: list[AnalysisOptions],
@@ -543,13 +703,47 @@ def write_report(paths: list, out_dir: Path | str, options: list[AnalysisOptions
 # --------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------
+def summary_line(num: dict) -> str:
+    """One line per recording for the terminal: the step response, or the telemetry review."""
+    parts = []
+    if "steps" in num:
+        st = num["steps"][0] if num["steps"] else {}
+        parts.append(f"{len(num['steps'])} steps; first: rise {_f(st.get('rise_time_s'))} s, settling "
+                     f"{_f(st.get('settling_time_s'))} s, overshoot {_f(st.get('overshoot_pct'))} %; "
+                     f"tracking RMS {_f(num['tracking']['rms_rad'], scale=1e3)} mrad")
+    tel = num.get("telemetry")
+    if tel and "steps" not in num:
+        iv = tel.get("interval_ms") or {}
+        refused = ", ".join(f"{k} {v}" for k, v in (tel.get("refused") or {}).items()) or "none"
+        parts.append(f"telemetry {tel.get('samples', 0)} samples at {_f(tel.get('rate_hz'))} Hz, intervals "
+                     f"p1/p50/p99 {_f(iv.get('p1'))}/{_f(iv.get('p50'))}/{_f(iv.get('p99'))} ms, "
+                     f"{(tel.get('gaps') or {}).get('count', 0)} gaps; accepted {tel.get('accepted', 0)}, "
+                     f"refused: {refused}; held ticks {tel.get('held_ticks', 0)}, watchdog trips "
+                     f"{tel.get('watchdog_trips', 0)}")
+    parts.append(f"dropped {num['recording']['dropped_by_sequence']}")
+    if num.get("omitted"):
+        parts.append("left out: " + ", ".join(num["omitted"]))
+    return f"{num['label']}: " + "; ".join(parts)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recordings", nargs="+", help="MCAP recordings (two or more: side by side)")
+    parser.add_argument("recordings", nargs="+", help="recordings (two or more: side by side): an .mcap "
+                        "file, a rosbag2 directory (MCAP or sqlite3), a .db3 file or a PX4 ULog .ulg")
     parser.add_argument("-o", "--out", help="output directory (default: out/report_<first stem>)")
     parser.add_argument("--label", action="append", help="label per recording (repeat)")
     d = AnalysisOptions()
     for f in fields(AnalysisOptions):
         if f.name == "label":
+            continue
+        if isinstance(getattr(d, f.name), bool):
+            parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, action="store_true",
+                                help="a PX4 ULog cut short: read its complete messages"
+                                if f.name == "allow_truncated" else None)
+            continue
+        if f.name == "controller":
+            parser.add_argument("--controller", choices=("dmpc", "compensator"), default=d.controller,
+                                help="whose telemetry rules (params file) review the Imu samples "
+                                "(default dmpc)")
             continue
         parser.add_argument("--" + f.name.replace("_", "-"), dest=f.name, type=type(getattr(d, f.name)),
                             default=getattr(d, f.name), help=f"default {getattr(d, f.name)!r}")
@@ -577,19 +771,15 @@ def run(args: argparse.Namespace) -> int:
         if args.debug:
             raise
         print(f"analyze: {exc}", file=sys.stderr)
-        return 1
+        return 2
     except Exception as exc:            # damaged input the reader did not foresee: still one line
         if args.debug:
             raise
         print(f"analyze: cannot analyse {', '.join(args.recordings)}: {type(exc).__name__}: {exc}",
               file=sys.stderr)
-        return 1
+        return 2
     for num in r["results"]:
-        st = num["steps"][0] if num["steps"] else {}
-        print(f"{num['label']}: {len(num['steps'])} steps; first: rise {_f(st.get('rise_time_s'))} s, "
-              f"settling {_f(st.get('settling_time_s'))} s, overshoot {_f(st.get('overshoot_pct'))} %; "
-              f"tracking RMS {_f(num['tracking']['rms_rad'], scale=1e3)} mrad; "
-              f"dropped {num['recording']['dropped_by_sequence']}")
+        print(summary_line(num))
     print(f"wrote {r['report']}, {r['json']} and {len(r['images'])} plots"
           + (f"; {out / 'report.html'}" if args.html else ""))
     return 0

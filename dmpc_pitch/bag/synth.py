@@ -49,6 +49,16 @@ class ImuEncoder:
         self._body = struct.Struct("<4d9d3d9d3d9d")
         self._cov = (cov_o, cov_w, cov_a)
 
+    def encode_full(self, t_ns: int, q_xyzw, w_xyz, a_xyz, accel_known: bool = True) -> bytes:
+        """Any orientation (x, y, z, w), angular velocity and linear acceleration (REP-103 FLU);
+        ``accel_known`` False: linear_acceleration_covariance[0] = -1 (Imu.msg: not known)."""
+        co, cw, ca = self._cov
+        if accel_known:
+            ca = [0.0] * 9                              # known, covariance not known
+        sec, nsec = divmod(int(t_ns), 1_000_000_000)
+        return (self._prefix.pack(ENCAP, sec, nsec, len(self._fid), self._fid)
+                + self._body.pack(*q_xyzw, *co, *w_xyz, *cw, *a_xyz, *ca))
+
     def encode(self, t_ns: int, pitch_rad: float, rate_rad_s: float) -> bytes:
         # orientation: rotation of -Theta about +y; angular_velocity.y = -Q
         h = -0.5 * pitch_rad

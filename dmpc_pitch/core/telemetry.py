@@ -192,6 +192,27 @@ def theta_from_quaternion(qx: float, qy: float, qz: float, qw: float,
     return sign * angle
 
 
+def theta_from_quaternions(qx, qy, qz, qw, axis: str = "y", sign: int = -1):
+    """``theta_from_quaternion`` over arrays (numpy): the same definition, the angle of
+    ``euler_zyx_rad`` about ``axis`` of the normalized quaternion, times ``sign``. The log
+    analysis reads Theta with it, so it reports the Theta the controller saw."""
+    import numpy as np
+
+    qx, qy, qz, qw = (np.asarray(v, dtype=float) for v in (qx, qy, qz, qw))
+    n = np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    n = np.where(n > 0, n, 1.0)
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    if axis == "x":
+        angle = np.arctan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    elif axis == "y":
+        angle = np.arcsin(np.clip(2.0 * (qw * qy - qz * qx), -1.0, 1.0))
+    elif axis == "z":
+        angle = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    else:
+        raise ValueError(f"axis = {axis!r}: expected one of {', '.join(AXES)}")
+    return sign * angle
+
+
 def quaternion_from_theta(theta_rad: float, axis: str = "y", sign: int = -1):
     """(x, y, z, w) of a rotation by ``sign * theta`` about the body axis (inverse mapping)."""
     half = 0.5 * sign * theta_rad
