@@ -8,8 +8,10 @@ One recording, or several side by side (e.g. DMPC vs compensator). Each is read 
 numbers. As a library: ``analyze(path, options) -> dict``.
 
 Signals are ``/topic:field`` specs (options below), so recordings of other stacks work;
-the defaults are this package's topics. A missing topic is a one-line error that lists
-what the recording has.
+the defaults are this package's topics. The report holds the sections the log supports:
+a default topic the log lacks removes its sections (named, with the reason); a topic named
+by an option that the log lacks is a one-line error listing what it has. Logs: MCAP,
+rosbag2 sqlite3, PX4 ULog (docs/flight_logs.md).
 """
 
 from __future__ import annotations
@@ -712,7 +714,7 @@ def summary_line(num: dict) -> str:
                      f"{_f(st.get('settling_time_s'))} s, overshoot {_f(st.get('overshoot_pct'))} %; "
                      f"tracking RMS {_f(num['tracking']['rms_rad'], scale=1e3)} mrad")
     tel = num.get("telemetry")
-    if tel and "steps" not in num:
+    if tel and "fin" not in num:                 # not this package's loop: the telemetry review
         iv = tel.get("interval_ms") or {}
         refused = ", ".join(f"{k} {v}" for k, v in (tel.get("refused") or {}).items()) or "none"
         parts.append(f"telemetry {tel.get('samples', 0)} samples at {_f(tel.get('rate_hz'))} Hz, intervals "
