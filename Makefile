@@ -17,7 +17,20 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml $(wildcard config/*.yaml launch/*.py layouts/*)
 
-.PHONY: demo test test-load lint reproduce bench install clean browser
+.PHONY: demo test test-load check mutations lint reproduce bench install clean browser
+
+# the suite on two test processes (pytest-xdist, one file per process at a time), then the
+# tests that must run alone (pytest marker serial: a real-time loop pinned to one CPU, busy
+# processes); each worker holds a ROS domain of its own (test/conftest.py)
+PARALLEL := -n 2 --dist loadfile
+# the quick tier (make check): the ROS-free tests and one graph smoke test per law;
+# test/mutations.py reads this list
+QUICK := test/test_architecture.py test/test_core_blocks.py test/test_dmpc.py test/test_laws.py \
+	test/test_telemetry.py test/test_telemetry_rate.py test/test_supervisor.py test/test_closed_loop.py \
+	test/test_batch.py test/test_body_nonlinear.py test/test_metrics.py test/test_margins.py \
+	test/test_msgs.py test/test_analysis_log.py test/test_flight_logs.py test/test_bag_sequence.py \
+	test/test_realtime_rules.py test/test_tune_batch.py test/test_bag_writer.py \
+	test/test_graph.py::test_step_through_the_graph_reaches_the_reference_and_equals_offline
 
 $(VENV)/.deps: requirements.txt
 	$(PY) -m venv $(VENV)
@@ -49,14 +62,25 @@ browser:
 
 test: install browser
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q
+	$(VPY) -m pytest -q $(PARALLEL) -m "not serial"
+	$(VPY) -m pytest -q -m serial
+
+# the edit loop: lint, the core's tests and a graph smoke test (about a minute)
+check: install
+	$(VENV)/bin/ruff check .
+	$(VPY) -m pytest -q $(PARALLEL) $(QUICK)
+
+# plant known bugs one at a time and show which quick-tier tests catch each
+mutations: install
+	$(VPY) test/mutations.py
 
 # the suite beside LOAD busy processes (default 4: two per core on two cores), started and
 # ended by the load wrapper itself (each also ends by itself after 2 h)
 LOAD ?= 4
 test-load: install browser
 	$(VENV)/bin/ruff check .
-	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(PARALLEL) -m "not serial"
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q -m serial
 
 lint: $(VENV)/.deps
 	$(VENV)/bin/ruff check .

@@ -42,11 +42,12 @@ def incomplete(path: Path) -> str:
     from .analysis.log import LogError, read_log
 
     try:
-        rec = read_log(path, {}).custom_data.get("dmpc_pitch.recorder") or {}
+        rec = read_log(path, {}).recorder
     except LogError as exc:
         return f"unreadable: {exc}"
+    topics = rec.topics if rec is not None else {}
     lost = [f"{t} {s.get('dropped', 0)} dropped, {s.get('before_start', 0)} sent before it matched"
-            for t, s in (rec.get("topics") or {}).items() if s.get("dropped") or s.get("before_start")]
+            for t, s in topics.items() if s.get("dropped") or s.get("before_start")]
     return "; ".join(lost)
 
 

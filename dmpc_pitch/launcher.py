@@ -198,7 +198,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=None, metavar="S",
                         help="wall-clock limit of the run (default: generous, from the duration)")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
-                        help="run the loop's nodes (not the recorder or live view) with the SCHED_FIFO "
+                        help="run the loop's nodes (not the recorder or live view) with the SCHED_RR "
                              "real-time policy at priority P (1-99; needs permission)")
     parser.add_argument("--cpus", default=None, metavar="LIST",
                         help="pin the loop's nodes to these CPUs (e.g. 1, 0,1, 0-1)")

@@ -8,14 +8,13 @@ In real time the recording must start with each publisher's first message: the
 reference step and the plant at rest before the loop acts.
 """
 
-import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 from ros_helpers import Observer, free_domain, ros_env, wait_for
-from test_bag_recorder import by_topic_mcap, by_topic_rosbags
+from test_bag_recorder import by_topic_mcap, by_topic_rosbags, recorder_stats
 
 from dmpc_pitch.analysis.report import analyze_arrays
 from dmpc_pitch.config.scenario import LoopParams, Scenario
@@ -28,13 +27,6 @@ DATA = ("/pitch/true", "/pitch_rate/true", "/fin/deflection", "/imu", "/pitch/re
 #: the 400 Hz topics of a faster-than-real-time run (those are checked by their sequence
 #: numbers and against the offline loop instead)
 OBSERVED = ("/imu", "/pitch/reference", "/fin/command")
-
-
-def recorder_stats(meta):
-    import yaml
-
-    return json.loads(yaml.safe_load(meta["rosbag2"]["serialized_metadata"])["custom_data"]
-                      ["dmpc_pitch.recorder"])["topics"]
 
 
 def assert_from_the_first(mc, topics):

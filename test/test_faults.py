@@ -3,7 +3,7 @@ and delay, a 0.5 s dropout, SIGKILL and restart, two hosts in network namespaces
 
 Real-time mode (the sim-time lockstep pairs messages by count, so it cannot lose one).
 The loop's processes (and the observer that timestamps what they send) run with the
-SCHED_FIFO real-time policy where the OS allows it, as on a flight computer
+SCHED_RR real-time policy where the OS allows it, as on a flight computer
 (``dmpc-pitch run --rt-priority``): the tests check the watchdog's timing and the loop's
 response to faults, which a busy machine's scheduling stalls would otherwise swamp
 (``make test-load``). Where the OS refuses, they run with the normal policy.
@@ -34,7 +34,7 @@ TS = 0.01
 
 
 def _rt_prefix(priority: int = 20) -> list[str]:
-    """The words that run a process at SCHED_FIFO ``priority``; none where the OS refuses."""
+    """The words that run a process at real-time ``priority`` (SCHED_RR); none where the OS refuses."""
     p = Placement(rt_priority=priority)
     try:
         p.check()

@@ -123,8 +123,19 @@ def test_chromium_loads_the_page_without_error_and_draws_every_plot(report, brow
     assert page.errors == []
     assert all(u.startswith(("file:", "data:")) for u in page.requests), page.requests
     plots = page.canvases()
-    assert len(plots) == 7, plots                  # 3 time plots, 2 spectra, 2 histograms
+    figs = page.plot_data()
+    assert len(plots) == len(figs) == 8, (plots, figs)   # 3 time plots, 2 spectra, 3 histograms
+    # a plot shows data (a series with spread, a histogram of more than one bin), or says in
+    # its frame why it has none (these are sim-time samples: every period the same); never
+    # a solid block of one bin
+    with_data = [f for f in figs if any(g["n"] > 1 and g["spread"] > 0 for g in f["glyphs"])]
+    empty = [f for f in figs if f not in with_data]
+    assert {f["title"].split(" (")[0] for f in with_data} >= {"Pitch vs reference", "Pitch rate",
+                                                               "Fin command and deflection",
+                                                               "Pitch-rate spectrum", "Fin-command spectrum"}
+    assert all(f["labels"] and not f["glyphs"] for f in empty), empty
+    assert any("sim time" in f["labels"][0] for f in empty)
     png = page.screenshot()
     (tmp_path / "report.png").write_bytes(png)
-    drawn = {rect: colored_pixels(png, rect) for rect in plots}
-    assert all(n > 1000 for n in drawn.values()), drawn
+    drawn = sorted((colored_pixels(png, rect) for rect in plots), reverse=True)
+    assert all(n > 1000 for n in drawn[:len(with_data)]), drawn

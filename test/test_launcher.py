@@ -144,7 +144,7 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     (["--param", "controller:limit_rad:=0.04"], "controller: limit_rad = 0.04, the actuator's 0.05"),
     (["--cpus", "4096"], "--cpus '4096': CPU 4096 is not available"),
     (["--cpus", "one"], "--cpus 'one': expected CPU numbers"),
-    (["--rt-priority", "0"], "--rt-priority 0: expected 1-99 (SCHED_FIFO)"),
+    (["--rt-priority", "0"], "--rt-priority 0: expected 1-99 (SCHED_RR)"),
 ])
 def test_bad_arguments_fail_before_anything_starts(capsys, args, message):
     parser = __import__("argparse").ArgumentParser()

@@ -146,3 +146,14 @@ def test_non_uniform_times_are_resampled():
     assert e == pytest.approx(0.2**2 * (t[-1] - t[0]) / 2, rel=0.02)
     f, p = spectrum(t, x)
     assert f[np.argmax(p)] == pytest.approx(2.0, abs=0.1)
+
+
+def test_a_spectrum_that_only_decays_has_no_dominant_frequency():
+    """A decaying transient's largest bin above the cut-off sits at the band's edge: not an
+    oscillation (the report said 1.02 Hz for such a DMPC step response)."""
+    dt, T = 0.01, 40.0
+    t = np.arange(0.0, T, dt)
+    decay = 0.1 * np.exp(-t / 1.5)
+    assert math.isnan(dominant_frequency_hz(t, decay, 1.0))
+    ringing = decay + 0.01 * np.exp(-t / 8.0) * np.sin(2 * np.pi * 2.1 * t)
+    assert dominant_frequency_hz(t, ringing, 1.0) == pytest.approx(2.1, abs=1.0 / T)

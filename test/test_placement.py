@@ -13,7 +13,12 @@ from ros_helpers import free_domain, ros_env
 
 from dmpc_pitch import launcher
 from dmpc_pitch.bench.load import BusyLoad
-from dmpc_pitch.timing.placement import Placement, PlacementError, parse_cpus
+from dmpc_pitch.timing.placement import POLICY, POLICY_NAME, Placement, PlacementError, parse_cpus
+
+#: serial: it pins a real-time loop to one CPU and starts busy processes; a test beside it
+#: (above all one of test_faults' real-time loops, unpinned at a higher priority) would take
+#: that CPU or be starved by it
+pytestmark = pytest.mark.serial
 
 
 def _alive(pid: int) -> bool:
@@ -66,7 +71,7 @@ def _starved_from_outside(text: str) -> bool:
 
 
 def _run_placed(tmp_path, cpu: int) -> tuple[int, str, dict]:
-    """One 3 s real-time run with the loop at SCHED_FIFO 10 on ``cpu``: status, output, and
+    """One 3 s real-time run with the loop at real-time priority 10 on ``cpu``: status, output, and
     each node's (policy, affinity, priority) read back as it started."""
     with free_domain() as domain:
         cmd = [sys.executable, "-m", "dmpc_pitch.launcher", "--real-time", "--duration", "3",
@@ -109,9 +114,9 @@ def test_placement_is_set_on_the_loop_nodes_and_not_on_the_recorder(tmp_path):
         print(f"\nthe pinned CPU {cpu} went to something outside the loop; once more:\n{text}")
         rc, text, seen = _run_placed(tmp_path / "again", cpu)
     assert rc == 0, text
-    assert "at SCHED_FIFO priority 10, CPUs" in text, text
+    assert f"at {POLICY_NAME} priority 10, CPUs" in text, text
     for node in ("plant", "sensor", "actuator", "controller", "reference"):
-        assert seen[node] == (os.SCHED_FIFO, {cpu}, 10), (node, seen)
+        assert seen[node] == (POLICY, {cpu}, 10), (node, seen)
     assert seen["recorder"][0] == os.SCHED_OTHER, seen
 
 

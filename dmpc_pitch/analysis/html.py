@@ -189,6 +189,12 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
                 f.line(fr[ok], p[ok], legend_label=num["label"], color=colors[i % 10])
         f.add_layout(Span(location=cut, dimension="height", line_color="red", line_dash="dotted"))
         f.select_one(HoverTool).tooltips = [("f", "$x{0.000} Hz"), ("PSD", "$y")]
+        if not f.renderers:
+            from bokeh.models import Label
+
+            why = "no pitch rate in the log" if key == "rate" else "no fin command in the log"
+            f.add_layout(Label(x=20, y=60, x_units="screen", y_units="screen", text_font_size="11px",
+                               text=why))
         spec.append(f)
 
     timing = []

@@ -170,9 +170,14 @@ def oscillation_energy(t_s, x, f_above_hz: float = OSCILLATION_CUTOFF_HZ) -> flo
 
 
 def dominant_frequency_hz(t_s, x, f_above_hz: float = 0.0) -> float:
-    """Frequency of the largest periodogram bin above ``f_above_hz`` [Hz] (NaN if none)."""
+    """Frequency of the largest periodogram bin above ``f_above_hz`` [Hz], if it is a peak
+    of the whole spectrum (above the bin below it); NaN if none. A spectrum that only
+    decays has its largest bin of the band at the band's edge: that is no oscillation."""
     f, p = spectrum(t_s, x, method="periodogram")
-    sel = f > f_above_hz
-    if not np.any(sel) or not np.any(p[sel] > 0.0):
+    sel = np.flatnonzero(f > f_above_hz)
+    if not sel.size or not np.any(p[sel] > 0.0):
         return math.nan
-    return float(f[sel][np.argmax(p[sel])])
+    k = int(sel[np.argmax(p[sel])])
+    if k > 0 and not p[k] > p[k - 1]:
+        return math.nan
+    return float(f[k])

@@ -45,7 +45,7 @@ def record_one(controller: str, duration_s: float, work: Path) -> Path:
     if len(files) != 1:
         raise RuntimeError(f"{controller}: expected one recording in {rec}, found {len(files)}")
     log = read_log(files[0], {})
-    stats = log.custom_data.get("dmpc_pitch.recorder", {}).get("topics", {})
+    stats = log.recorder.topics if log.recorder is not None else {}
     lost = {t: (v.get("dropped", 0), v.get("before_start", 0)) for t, v in stats.items()
             if v.get("dropped", 0) or v.get("before_start", 0)}
     missing = sorted(set(LOOP_TOPICS) - set(log.available))

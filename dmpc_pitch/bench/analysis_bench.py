@@ -118,7 +118,7 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
         tail = " | ".join(x.strip() for x in lines[-3:])
         return dict(mode=mode, error=f"run failed (status {proc.returncode}): {tail}; logs in {work}")
     log = read_log(files[0], {})
-    stats = log.custom_data.get("dmpc_pitch.recorder", {}).get("topics", {})
+    stats = log.recorder.topics if log.recorder is not None else {}
     return dict(mode=mode, wall_s=wall, messages=sum(n for _, n in log.available.values()),
                 dropped={t: v["dropped"] for t, v in stats.items() if v.get("dropped")},
                 before_start={t: v["before_start"] for t, v in stats.items() if v.get("before_start")},

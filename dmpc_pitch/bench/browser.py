@@ -39,6 +39,28 @@ CANVASES_JS = """(() => {
   walk(document);
   return out;
 })()"""
+#: what each Bokeh figure of the page holds: its title, per glyph renderer the number of
+#: finite y (or histogram top) values and their spread, and its text labels
+PLOT_DATA_JS = """(() => {
+  const out = [];
+  for (const doc of Bokeh.documents) {
+    for (const m of doc.all_models) {
+      if (!(m.renderers && m.title !== undefined && m.x_range !== undefined)) continue;
+      const glyphs = [];
+      for (const r of m.renderers) {
+        if (!r.data_source || !r.glyph) continue;
+        const d = r.data_source.data;
+        const ys = d.y || d.top || [];
+        let lo = Infinity, hi = -Infinity, n = 0;
+        for (const v of ys) { if (Number.isFinite(v)) { n++; lo = Math.min(lo, v); hi = Math.max(hi, v); } }
+        glyphs.push({glyph: r.glyph.type || r.glyph.constructor.name, n: n, spread: n ? hi - lo : 0});
+      }
+      const labels = (m.center || []).filter(a => a.text !== undefined).map(a => a.text);
+      out.push({title: m.title ? m.title.text : "", glyphs: glyphs, labels: labels});
+    }
+  }
+  return out;
+})()"""
 #: true once BokehJS has built every document and they are idle (all views drawn)
 BOKEH_IDLE_JS = ("!!(window.Bokeh && Bokeh.documents && Bokeh.documents.length > 0 "
                  "&& Bokeh.documents.every(d => d.is_idle))")
@@ -82,6 +104,10 @@ class Page:
         """Distinct canvas rectangles (x, y, w, h, CSS px) at least ``min_px`` wide and high."""
         rects = {tuple(int(round(v)) for v in r) for r in self.evaluate(CANVASES_JS)}
         return sorted(r for r in rects if r[2] >= min_px and r[3] >= min_px)
+
+    def plot_data(self) -> list[dict]:
+        """Per Bokeh figure: title, glyphs (type, finite values, spread), labels (PLOT_DATA_JS)."""
+        return self.evaluate(PLOT_DATA_JS)
 
     def screenshot(self) -> bytes:
         """PNG of the whole page (beyond the viewport), 1 CSS px = 1 pixel."""

@@ -412,7 +412,7 @@ def add_suite_arguments(parser) -> None:
                         help="executors of the idle and loaded runs; the first also runs with "
                              "--rt-priority (default events,waitset)")
     parser.add_argument("--rt-priority", type=int, default=50, metavar="P",
-                        help="SCHED_FIFO priority of the loaded run with --rt-priority (default 50; 0: no "
+                        help="SCHED_RR priority of the loaded run with --rt-priority (default 50; 0: no "
                              "such run)")
 
 

@@ -4,11 +4,17 @@ On a flight computer the controller shares its cores with estimation, telemetry 
 logging. Two standard Linux levers keep its data path on time (docs/latency.md, "Under
 load"):
 
-- ``rt_priority`` (1-99): the ``SCHED_FIFO`` policy at that priority. The process (and
-  every thread it starts afterwards: the DDS threads) runs before any normal process when
-  it is ready. Our nodes sleep between messages, so a few percent of a core at high
-  priority cannot starve the rest (and Linux keeps 5 % for normal tasks,
-  ``kernel.sched_rt_runtime_us``).
+- ``rt_priority`` (1-99): the ``SCHED_RR`` real-time policy at that priority. The process
+  (and every thread it starts afterwards: the DDS threads) runs before any normal process
+  when it is ready. Our nodes sleep between messages, so a few percent of a core at high
+  priority does not starve the rest (and Linux keeps 5 % for normal tasks,
+  ``kernel.sched_rt_runtime_us``). Round robin, not ``SCHED_FIFO``: the loop's nodes share
+  a priority and, pinned with ``cpus``, a CPU; under FIFO a thread of equal priority runs
+  until it blocks, and once a Fast DDS thread did not block (the actuator's
+  ``dds.asyn.0.0`` took 2.86 s of CPU in 3 s, every other loop node on that CPU starved,
+  the loop hung until SIGKILL). Under RR threads of one priority on one CPU take turns
+  (``sched_rr_timeslice_ms``, 100 ms by default), so no thread holds the CPU from the
+  others.
 - ``cpus``: the set of CPUs the process may run on (``sched_setaffinity``).
 
 Both need permission (root, ``CAP_SYS_NICE``, or an ``rtprio`` limit in
@@ -22,6 +28,9 @@ import os
 import subprocess
 import sys
 from dataclasses import dataclass
+
+#: the real-time policy of ``rt_priority`` (module doc: round robin among the loop's nodes)
+POLICY, POLICY_NAME, CHRT_FLAG = os.SCHED_RR, "SCHED_RR", "--rr"
 
 
 class PlacementError(ValueError):
@@ -63,9 +72,9 @@ class Placement:
 
     def __post_init__(self):
         if self.rt_priority is not None:
-            lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+            lo, hi = os.sched_get_priority_min(POLICY), os.sched_get_priority_max(POLICY)
             if not lo <= self.rt_priority <= hi:
-                raise PlacementError(f"--rt-priority {self.rt_priority}: expected {lo}-{hi} (SCHED_FIFO)")
+                raise PlacementError(f"--rt-priority {self.rt_priority}: expected {lo}-{hi} ({POLICY_NAME})")
 
     @property
     def active(self) -> bool:
@@ -74,7 +83,7 @@ class Placement:
     def describe(self) -> str:
         parts = []
         if self.rt_priority is not None:
-            parts.append(f"SCHED_FIFO priority {self.rt_priority}")
+            parts.append(f"{POLICY_NAME} priority {self.rt_priority}")
         if self.cpus is not None:
             parts.append(f"CPUs {_ranges(self.cpus)}")
         return ", ".join(parts) or "normal scheduling"
@@ -84,7 +93,7 @@ class Placement:
         if self.cpus is not None:
             os.sched_setaffinity(pid, self.cpus)
         if self.rt_priority is not None:
-            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            os.sched_setscheduler(pid, POLICY, os.sched_param(self.rt_priority))
 
     def command_prefix(self) -> list[str] | None:
         """util-linux ``taskset``/``chrt`` words that exec the command so placed (same pid,
@@ -102,7 +111,7 @@ class Placement:
             chrt = shutil.which("chrt")
             if chrt is None:
                 return None
-            words += [chrt, "--fifo", str(self.rt_priority)]
+            words += [chrt, CHRT_FLAG, str(self.rt_priority)]
         return words
 
     def check(self) -> None:
@@ -115,7 +124,7 @@ class Placement:
                 f"cpus, prio = {sorted(self.cpus) if self.cpus else None!r}, {self.rt_priority!r}\n"
                 "try:\n"
                 "    if cpus is not None: os.sched_setaffinity(0, cpus)\n"
-                "    if prio is not None: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))\n"
+                f"    if prio is not None: os.sched_setscheduler(0, {POLICY}, os.sched_param(prio))\n"
                 "except OSError as e:\n"
                 "    sys.exit(e.strerror or str(e))\n")
         r = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True)
