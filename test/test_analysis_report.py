@@ -4,12 +4,11 @@ import json
 import math
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import run_cli
 
 from dmpc_pitch.analysis import metrics
 from dmpc_pitch.analysis.log import LogError
@@ -212,9 +211,8 @@ def test_comparison_report_files(tmp_path):
 
 
 def cli(*args):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "dmpc_pitch.cli", "analyze", *map(str, args)],
-                          capture_output=True, text=True, env=env, timeout=300, check=False)
+    """``dmpc-pitch analyze ARGS`` in this process (test_nodes starts the real executables)."""
+    return run_cli("analyze", *args)
 
 
 def test_cli_bad_inputs_are_one_line_without_traceback(tmp_path):

@@ -1,13 +1,11 @@
 """analysis.rerun: open-loop re-run of the sample recordings through the core laws (no ROS)."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import run_cli
 
 from dmpc_pitch.analysis.log import LogError
 from dmpc_pitch.analysis.rerun import recorded_controller, rerun
@@ -37,14 +35,10 @@ def test_other_controller_and_parameters_give_other_commands():
 
 
 def test_cli_writes_numbers_and_plot(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    done = subprocess.run([sys.executable, "-m", "dmpc_pitch.cli", "rerun", str(SAMPLE["compensator"]),
-                           "--param", "Kp:=-2.0", "-o", str(tmp_path)], capture_output=True, text=True,
-                          env=env, timeout=300, check=False)
+    done = run_cli("rerun", SAMPLE["compensator"], "--param", "Kp:=-2.0", "-o", tmp_path)
     assert done.returncode == 0, done.stderr
     num = json.loads((tmp_path / "rerun.json").read_text())
     assert num["params"] == {"Kp": -2.0} and num["diff_rms_rad"] > 0
     assert (tmp_path / "rerun.png").read_bytes()[:4] == b"\x89PNG"
-    bad = subprocess.run([sys.executable, "-m", "dmpc_pitch.cli", "rerun", str(tmp_path / "x.mcap")],
-                         capture_output=True, text=True, env=env, timeout=300, check=False)
+    bad = run_cli("rerun", tmp_path / "x.mcap")
     assert bad.returncode == 2 and bad.stderr.startswith("rerun: ") and "Traceback" not in bad.stderr

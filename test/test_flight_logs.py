@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import run_cli
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
@@ -35,18 +36,7 @@ IMU, F64 = "sensor_msgs/msg/Imu", "std_msgs/msg/Float64"
 
 
 def cli(*args):
-    """``dmpc-pitch ARGS`` in this process (the verbs print their one-line errors themselves;
-    an uncaught exception would fail the test with its traceback)."""
-    import contextlib
-    import io
-    import types
-
-    from dmpc_pitch.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in args])
-    return types.SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
+    return run_cli(*args)
 
 
 # --------------------------------------------------------------------------------------
