@@ -194,7 +194,7 @@ def test_ulog_rerun_without_a_recorded_command(tmp_path):
     assert num["accepted"] == num["samples"] == 1866 and not num["refused"]
     assert num["commands"] > 1700 and "paired" not in num
     assert np.all(np.isfinite(arr["command"])) and np.all(np.abs(arr["command"]) <= num["limit_rad"])
-    held, _ = rerun(ULOG, reference="/nothing:data") if False else rerun(ULOG, reference_rad=0.05)
+    held, _ = rerun(ULOG, reference_rad=0.05)
     assert held["reference"].startswith("constant 0.05")
     done = cli("rerun", ULOG, "--param", "controller:Tr_s:=3.0", "-o", tmp_path / "rr")
     assert done.returncode == 0, done.stderr
@@ -242,6 +242,37 @@ def test_a_telemetry_only_log_is_reviewed_not_refused(tmp_path):
         analyze(path, AnalysisOptions(imu="/imu:x"))
     with pytest.raises(LogError, match="no topic '/nope'"):
         rerun(path, reference="/nope:data")
+
+
+def test_an_imu_without_orientation_is_reviewed_and_the_rerun_says_what_is_missing(tmp_path):
+    """orientation_covariance[0] = -1 (Imu.msg: no orientation): the analysis reviews the
+    stream (the controller integrates the rate) but draws no Theta it does not have; the
+    re-run, which needs Theta, says so in one line."""
+
+    path = tmp_path / "no_q.mcap"
+    enc = ImuEncoder()
+    with BagWriter(path) as bw:
+        c = bw.add_topic("/imu", IMU)
+        for k in range(300):
+            t = 2_000_000_000 + k * 10_000_000
+            raw = bytearray(enc.encode_full(t, (0.0, 0.0, 0.0, 0.0), (0.0, -0.01, 0.0), (0.0, 0.0, 9.8)))
+            q0 = 4 + ((12 + len(b"base_link\0") + 7) & ~7)
+            raw[q0 + 32:q0 + 40] = np.float64(-1.0).tobytes()          # orientation_covariance[0]
+            bw.write(c, t, bytes(raw), t)
+    num = analyze(path)
+    tel = num["telemetry"]
+    assert tel["accepted"] == 300 and tel["without_orientation"] == 300 and not tel["refused"]
+    assert "steps" in num["omitted"] and any("no orientation" in n for n in num["notes"])
+    done = cli("rerun", path, "-o", tmp_path / "rr")
+    assert done.returncode == 2 and "carries no orientation" in done.stderr and not (tmp_path / "rr").exists()
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_rerun_reference_from_the_params_files_profile():
+    num, arr = rerun(ULOG, profile=True)
+    assert num["reference"].startswith("the params file's profile (step")
+    w = arr["reference_at_cmd"]
+    assert np.all(w == pytest.approx(0.1))                      # the nominal 0.1 rad step at t = 0
 
 
 def test_a_log_without_telemetry_is_one_line(tmp_path):

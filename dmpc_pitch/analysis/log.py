@@ -649,7 +649,8 @@ def parse_spec(spec: str) -> tuple[str, str, float]:
 
     Fields: 'data' (Float64), an Imu field ('angular_velocity.y', ...), or the Imu
     pseudo-fields 'pitch' (the paper's Theta from the orientation, as the controller reads
-    it: ``core.telemetry.theta_from_quaternions``) and 'rate' (Q).
+    it: ``core.telemetry.theta_from_quaternions``; NaN for a sample without orientation,
+    orientation_covariance[0] = -1) and 'rate' (Q).
     """
     topic, _, fld = spec.partition(":")
     fld = fld or "data"
@@ -673,6 +674,8 @@ def signal(log: Log, spec: str, time: str = "stamp") -> tuple[np.ndarray, np.nda
         f = s.fields
         vals = theta_from_quaternions(f["orientation.x"], f["orientation.y"], f["orientation.z"],
                                       f["orientation.w"])
+        if "orientation_covariance.0" in f:        # Imu.msg: -1 = no orientation in this sample
+            vals = np.where(f["orientation_covariance.0"] == -1.0, np.nan, vals)
     elif fld == "rate" and "angular_velocity.y" in s.fields:
         vals = -s.fields["angular_velocity.y"]
     elif fld in s.fields:

@@ -60,6 +60,8 @@ def increasing(t, v, name: str, notes: list):
     if not finite.all():
         notes.append(f"{name}: {int(np.count_nonzero(~finite))} non-finite samples left out")
         t, v = t[finite], v[finite]
+    if not t.size:
+        return t, v
     order = np.argsort(t, kind="stable")
     t, v = t[order], np.asarray(v)[order]
     keep = np.append(t[1:] != t[:-1], True)
@@ -100,13 +102,17 @@ def sig(log: Log, spec: str, name: str, notes: list, fallback: str | None = None
             note = "times: sample times from the publishers' sequence numbers (sim-time recording)"
             if note not in notes:
                 notes.append(note)
-        return increasing(t, v, name, notes)
+        out = increasing(t, v, name, notes)
+        if not out[0].size:
+            raise LogError(f"{parse_spec(spec)[0]} has no finite value")
+        return out
     except LogError as exc:
         if fallback:
             try:
-                out = signal(log, fallback)
-                notes.append(f"{name}: {parse_spec(spec)[0]} not recorded, used {fallback}")
-                return increasing(*out, name, notes)
+                out = increasing(*signal(log, fallback), name, notes)
+                if out[0].size:
+                    notes.append(f"{name}: {parse_spec(spec)[0]} not recorded, used {fallback}")
+                    return out
             except LogError:
                 pass
         notes.append(f"{name}: {str(exc).partition('; it has')[0]}")

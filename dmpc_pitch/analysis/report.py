@@ -231,9 +231,16 @@ def _telemetry(log: Log, imu, o: AnalysisOptions, ref, rel, arrays: dict, notes:
     facts["events"] = [dict(t_s=float(rel(t)), level=LEVEL_NAMES[lvl], text=txt)
                        for t, lvl, txt in r.events[:20]]
     facts["events_total"] = len(r.events)
+    no_q = int(np.count_nonzero(imu.fields.get("orientation_covariance.0", np.zeros(0)) == -1.0))
+    if no_q:
+        facts["without_orientation"] = no_q
+        notes.append(f"telemetry: {no_q} of {len(imu)} Imu samples carry no orientation "
+                     "(orientation_covariance[0] = -1): the controller integrates the rate for those; "
+                     "the plots show Theta only where the orientation is given")
     t_m, th = signal(log, f"{imu.topic}:pitch")
     _, q = signal(log, f"{imu.topic}:rate")
-    arrays["imu_pitch"] = (rel(t_m), th)
+    ok = np.isfinite(th)
+    arrays["imu_pitch"] = (rel(t_m[ok]), th[ok])
     arrays["imu_rate"] = (rel(t_m), q)
     arrays["imu_interval_ms"] = np.diff(np.sort(imu.stamp_ns)) / 1e6
     bad = r.reasons != ""

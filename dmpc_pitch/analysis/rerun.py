@@ -94,6 +94,9 @@ def _read(path: Path, imu: str, reference: str, command: str, allow_truncated: b
                        f"({log.undecodable.get(imu_topic, 0)} did not)")
     if "orientation.w" not in series.fields:
         raise LogError(f"{path.name}: {imu_topic}: the Imu fields could not be read")
+    if np.all(series.fields.get("orientation_covariance.0", np.zeros(1)) == -1.0):
+        raise LogError(f"{path.name}: {imu_topic} carries no orientation (orientation_covariance[0] = -1 "
+                       "in every sample): the re-run needs Theta from it (analyze reviews such a log)")
     return log, imu_topic
 
 
