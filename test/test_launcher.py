@@ -223,3 +223,19 @@ def test_a_process_that_ignores_the_stop_requests_is_reported_then_killed(tmp_pa
     assert f"(pid {m.popen.pid}) did not end on SIGINT or SIGTERM" in line, err
     top = re.search(r"\(name, state, CPU time, CPU\): (\S+) (\w) ([\d.]+) s CPU \d+", line)
     assert top and top.group(2) == "R" and float(top.group(3)) > 0, line
+
+
+def test_every_builder_refuses_a_misspelt_node_name():
+    """simulate, envelope, rerun and the launcher build their configuration with loop_configs:
+    a parameter for a node the loop does not have is refused there, not ignored."""
+    from dmpc_pitch.config.kinds import DEFAULT_CONFIG
+    from dmpc_pitch.config.loading import loop_configs
+    from dmpc_pitch.config.paths import resolve_config
+    from dmpc_pitch.core.params import ParameterError
+
+    files = [resolve_config(DEFAULT_CONFIG["dmpc"])]
+    with pytest.raises(ParameterError, match="node 'contoller' is not a node of the package"):
+        loop_configs(files, "dmpc", {"contoller": {"Tr_s": 2.0}})
+    with pytest.raises(ParameterError, match="node 'compensator' is not in this run"):
+        loop_configs(files, "dmpc", {"compensator": {"Kp": -2.0}})
+    assert loop_configs(files, "dmpc", {"controller": {"Tr_s": 2.0}})["controller"] is not None

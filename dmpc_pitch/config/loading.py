@@ -81,7 +81,15 @@ def loop_sources(files: Iterable[str | Path], overrides: dict[str, dict[str, Any
 
 def loop_configs(files: Iterable[str | Path], law: str, overrides: dict[str, dict[str, Any]] | None = None,
                  shared: dict[str, Any] | None = None) -> dict[str, NodeConfig]:
-    """Every loop node's configuration for the control law ``law``; ParameterError names the node."""
+    """Every loop node's configuration for the control law ``law``; ParameterError names the node
+    (also a node of ``overrides`` that is not in the loop: a misspelt name is not ignored)."""
+    from .kinds import NODE_KINDS
+
+    nodes = loop_nodes(law)
+    for node in overrides or {}:
+        if node not in nodes:
+            where = "is not in this run" if node in NODE_KINDS else "is not a node of the package"
+            raise ParameterError(f"node {node!r} {where} (the {law} loop runs: {', '.join(nodes)})")
     src = loop_sources(files, overrides, shared)
     out = {}
     for node in loop_nodes(law):
