@@ -151,13 +151,6 @@ def figures(results: list[tuple[dict, dict]], buckets: int = DISPLAY_BUCKETS) ->
                 line(rate, *arr["rate"], num["label"], colors[i % 10])
         figs.append(rate)
 
-    if any("imu_rate" in a for _, a in results) and not any("rate" in a for _, a in results):
-        rate = _figure("Pitch rate (Imu, nose-up +)", "pitch rate [rad/s]", x_range=shared)
-        for i, (num, arr) in enumerate(results):
-            if "imu_rate" in arr:
-                line(rate, *arr["imu_rate"], num["label"], colors[i % 10])
-        figs.append(rate)
-
     if any("command" in a for _, a in results):
         lim = next(num["fin"]["limit_rad"] for num, _a in results if "fin" in num)
         fins = _figure(f"Fin command and deflection (limit +-{lim:g} rad)", "fin [rad]", x_range=shared)

@@ -6,6 +6,8 @@ or text here. Signals are ``/topic[:field]`` specs (``analysis.log.parse_spec``)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..config.topics import TOPICS
@@ -134,3 +136,16 @@ def received_live(log: Log, s, notes: list) -> np.ndarray:
                      "sent before the recorder matched (delivered later from the publisher's history) "
                      "left out")
     return live
+
+
+def json_safe(x):
+    """Results made JSON-safe: numpy scalars to Python, NaN / inf to None (recursively)."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

@@ -30,7 +30,7 @@ from ..core.params import ActuatorParams
 from ..core.supervisor import LEVEL_NAMES
 from . import flight, metrics
 from .log import Log, LogError, parse_spec, read_log, signal, storage_of
-from .reading import TIMES, find_imu, received_live, sig
+from .reading import TIMES, find_imu, json_safe, received_live, sig
 
 
 @dataclass
@@ -180,7 +180,7 @@ def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> 
         notes.append(f"{name}: left out: {why}")
     out["read_s"] = t_read
     out["analyze_s"] = time.perf_counter() - t_start
-    return _clean(out), arrays
+    return json_safe(out), arrays
 
 
 def _fins(o: AnalysisOptions, t_u, u, defl, rel, arrays) -> dict:
@@ -318,19 +318,6 @@ def _recording_facts(log: Log, o: AnalysisOptions) -> dict:
     if "dmpc_pitch.ulog" in log.custom_data:
         facts["ulog"] = log.custom_data["dmpc_pitch.ulog"]
     return facts
-
-
-def _clean(x):
-    """JSON-safe: numpy scalars to Python, NaN/inf to None."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 # --------------------------------------------------------------------------------------

@@ -39,7 +39,7 @@ import numpy as np
 from ..config.kinds import CONTROLLER_NODE
 from .controller import build_controller
 from .log import LogError, parse_spec, read_log, recording_files, signal, storage_of
-from .reading import find_imu, increasing, sample_times
+from .reading import find_imu, increasing, json_safe, sample_times
 
 DEFAULT_IMU, DEFAULT_REFERENCE, DEFAULT_COMMAND = "/imu", "/pitch/reference:data", "/fin/command:data"
 
@@ -331,7 +331,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"rerun: {exc}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    (out / "rerun.json").write_text(json.dumps(_clean(num), indent=1))
+    (out / "rerun.json").write_text(json.dumps(json_safe(num), indent=1))
     plot(num, arr, out / "rerun.png")
     for line in summary(num):
         print(line)
@@ -362,18 +362,3 @@ def summary(num: dict) -> list[str]:
                      f"{rf.get('time_at_limit_s', nan):.3g} s, total variation "
                      f"{rf.get('total_variation_rad', nan):.4g} rad")
     return lines
-
-
-def _clean(x):
-    """JSON-safe: numpy scalars to Python, NaN/inf to None."""
-    import math
-
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.generic):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
