@@ -46,7 +46,10 @@ def _rt_prefix(priority: int = 20) -> list[str]:
 #: the loop's processes and the observer (module doc)
 RT = _rt_prefix()
 
-pytestmark = [pytest.mark.slow, pytest.mark.ros]
+#: serial: its loops run at a real-time priority, above every normal process: beside them a
+#: parallel worker's real-time tests lost messages (a recorder missed /clock samples of a
+#: replay) and its own timing bounds were missed; make test runs it after the parallel part
+pytestmark = [pytest.mark.slow, pytest.mark.ros, pytest.mark.serial]
 
 
 # --------------------------------------------------------------------------------------
