@@ -161,7 +161,7 @@ def test_ulog_analyzed_directly(tmp_path):
     assert tel["watchdog_trips"] == 0 and tel["gaps"]["count"] >= 1 and tel["gaps"]["longest_ms"] > 60
     assert tel["held_ticks"] > 0                                      # slower intervals than Ts
     assert 7.0 < tel["interval_ms"]["p1"] < tel["interval_ms"]["p50"] < tel["interval_ms"]["p99"] < 17.0
-    assert "fin" in num["omitted"] and "fin command" in done.stdout + " fin command"
+    assert "fin" in num["omitted"] and "left out: fin" in done.stdout
     assert (out / "telemetry.png").exists() and (out / "report.html").stat().st_size > 10_000
     text = (out / "report.md").read_text()
     assert "## Telemetry" in text and "## Left out" in text and "fin: no fin command" in text

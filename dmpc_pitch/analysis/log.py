@@ -409,7 +409,7 @@ def read_log(path: Path | str, topics: dict | None = None) -> Log:
     available: dict = {}
     for lg in logs:
         for t, s in lg.series.items():
-            series[t] = _merge(series[t], s) if t in series else s
+            series[t] = merge_series(series[t], s) if t in series else s
         for t, (m, n) in lg.available.items():
             available[t] = (m, available.get(t, (m, 0))[1] + n)
     custom = next((lg.custom_data for lg in reversed(logs) if lg.custom_data), {})
@@ -468,7 +468,7 @@ def _read_file(path: Path, topics: dict | None) -> Log:
                 undecodable[topic] = undecodable.get(topic, 0) + a["bad"]
             s = series_from_parts(topic, msgtype, a)
             if topic in series:                   # two channels on one topic: merge
-                s = _merge(series[topic], s)
+                s = merge_series(series[topic], s)
             series[topic] = s
         custom = _custom_data(f, summary)
     start = min((int(s.log_time_ns[0]) for s in series.values() if len(s)), default=0)
@@ -593,7 +593,7 @@ def _reorder(s: Series, order: np.ndarray) -> Series:
                   {k: v[order] for k, v in s.fields.items()})
 
 
-def _merge(a: Series, b: Series) -> Series:
+def merge_series(a: Series, b: Series) -> Series:
     keys = a.fields.keys() & b.fields.keys()
     s = Series(a.topic, a.msgtype, np.concatenate([a.log_time_ns, b.log_time_ns]),
                np.concatenate([a.publish_time_ns, b.publish_time_ns]),

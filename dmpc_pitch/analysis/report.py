@@ -56,10 +56,6 @@ class AnalysisOptions:
 _FALLBACK = ("pitch", "rate")
 _SIGNALS = ("pitch", "rate", "reference", "command", "deflection", "imu")
 _DEFAULTS = AnalysisOptions()
-#: the report's sections and what each needs
-SECTIONS = {"telemetry": "an Imu topic", "steps": "a reference and a pitch",
-            "tracking": "a reference and a pitch", "fin": "a fin command",
-            "spectrum": "a pitch rate or a fin command", "timing": "a fin command or an Imu topic"}
 
 
 def _topics_needed(o: AnalysisOptions) -> list[str]:
@@ -93,8 +89,8 @@ def _read(path, o: AnalysisOptions, notes: list) -> tuple[Log, str | None]:
 def analyze_arrays(path: Path | str, options: AnalysisOptions | None = None) -> tuple[dict, dict]:
     """``(numbers, arrays)``: the JSON-able results and the signals behind the plots.
 
-    The report holds the sections the log supports (``SECTIONS``); ``numbers['omitted']``
-    says which were left out and why. LogError if the log has no telemetry at all."""
+    The report holds the sections the log supports; ``numbers['omitted']`` says which were
+    left out and why (docs/flight_logs.md). LogError if the log has no telemetry at all."""
     o = options or AnalysisOptions()
     if o.times not in TIMES:
         raise LogError(f"times = {o.times!r}: expected one of {', '.join(TIMES)}")

@@ -44,12 +44,6 @@ from .reading import find_imu, increasing, json_safe, sample_times
 DEFAULT_IMU, DEFAULT_REFERENCE, DEFAULT_COMMAND = "/imu", "/pitch/reference:data", "/fin/command:data"
 
 
-def build(controller: str, config: list[str] | None, params: dict):
-    """(law, Scenario) of a controller node's configuration, as the node builds it."""
-    c = build_controller(controller, config, params)
-    return c.law, c.scenario
-
-
 def recorded_controller(path: Path) -> str | None:
     """'dmpc' or 'compensator' from the recording's /diagnostics status names, if any
     (MCAP recordings of this package's loop; None for anything else)."""

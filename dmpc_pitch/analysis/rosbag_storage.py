@@ -22,6 +22,7 @@ from .log import (
     decode_fast,
     decode_slow,
     default_fields,
+    merge_series,
     series_from_parts,
 )
 
@@ -95,9 +96,7 @@ def read_log_rosbags(path: Path | str, topics: dict | None = None) -> Log:
                      fields={k: [v] for k, v in fields.items()})
         s = series_from_parts(topic, msgtype, parts)
         if topic in series:
-            from .log import _merge
-
-            s = _merge(series[topic], s)
+            s = merge_series(series[topic], s)
         series[topic] = s
     for cid, (topic, msgtype, _c) in conns.items():      # wanted topics without messages
         if (topics is None or topic in topics) and topic not in series and cid not in by_cid:

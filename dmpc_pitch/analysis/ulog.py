@@ -121,18 +121,14 @@ def read_ulog(path: Path | str, allow_truncated: bool = False) -> UlogFlight:
 
     try:
         ulog = ULog(str(path), [ATTITUDE, SETPOINT, ANGULAR_VELOCITY, SENSORS])
-        names = ULog(str(path), [], parse_header_only=True)
     except Exception as exc:          # pyulog raises plain exceptions for a damaged header
         raise LogError(f"{path}: cannot read it as a ULog: {exc}") from None
     topics = {d.name: len(d.data["timestamp"]) for d in ulog.data_list}
-    logged = sorted({f.name if hasattr(f, "name") else str(f) for f in names.message_formats.values()}
-                    if hasattr(names, "message_formats") else [])
     att = _dataset(ulog, ATTITUDE)
     if att is None or not len(att.data["timestamp"]):
         have = ", ".join(sorted(topics)) or "none of them"
         raise LogError(f"{path}: no {ATTITUDE} messages (the attitude estimate this reads); of "
-                       f"{', '.join((ATTITUDE, ANGULAR_VELOCITY, SENSORS, SETPOINT))} it has {have}"
-                       + (f"; {len(logged)} message formats are defined" if logged else ""))
+                       f"{', '.join((ATTITUDE, ANGULAR_VELOCITY, SENSORS, SETPOINT))} it has {have}")
     if not all(f"q[{i}]" in att.data for i in range(4)):
         raise LogError(f"{path}: {ATTITUDE} has no q[0..3] (the orientation); fields: "
                        f"{', '.join(sorted(att.data))}")
