@@ -121,6 +121,7 @@ controller:
     safety.ref_rate_max_rad_s: 20.0
     safety.watchdog_periods: 10
     safety.startup_timeout_s: 1.0
+    safety.takeover_wait_s: 0.5
     safety.safe_command_rad: 0.0
     safety.recovery_slew_rad_s: 0.5
     safety.saturation_warn_s: 5.0

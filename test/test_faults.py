@@ -499,6 +499,9 @@ def test_controller_sigkill_and_restart(tmp_path):
     assert gaps[g] >= 1.0                                   # the commands stopped for the kill
     assert np.ptp(held) < 1e-4 and abs(held.mean() - cmd[g]) < 1e-3   # the actuator held it
     assert np.all(np.isfinite(cmd)) and np.all(np.abs(cmd) <= LIMIT)
+    # it took over from the fins (slewed, 0.005 rad a tick; a lost sample or two allowed),
+    # not from its own start (a jump to the fin limit when the position came too late)
+    assert abs(cmd[g + 1] - cmd[g]) <= 0.02
     assert abs(pitch[-1] - 0.1) < max(0.01, 0.3 * err0)     # the new controller closes the loop
     if recorder_alive:                                      # the MCAP recording shows the gap
         from dmpc_pitch.analysis.log import read_log

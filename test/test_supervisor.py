@@ -17,6 +17,7 @@ from dmpc_pitch.core.supervisor import (
     WARN,
     Supervisor,
     SupervisorParams,
+    TakeOverWait,
 )
 from dmpc_pitch.core.telemetry import ImuSample, quaternion_from_theta
 from dmpc_pitch.sim.closed_loop import simulate
@@ -312,6 +313,27 @@ def test_take_over_from_the_fins_another_controller_left():
     assert np.all(np.abs(np.diff(u[:n + 1])) <= 0.005 + 1e-12)
     sup.take_over(0.04)                                          # only before the first command
     assert sup.u_rad == u[-1]
+
+
+def test_takeover_wait():
+    """Before the first command: samples are held until the fin position is heard, at most
+    wait_s after the first sample, and only while a publisher is matched or the node is
+    young (discovery); a lone controller starts at once."""
+    ms = 1_000_000
+    w = TakeOverWait(0.5, start_ns=0)                    # actuator matched, position comes late
+    assert [w.hold(t * ms, 1) for t in (600, 700)] == [True, True]
+    w.heard()
+    assert not w.hold(710 * ms, 1) and w.outcome == "fin position heard" and w.held == 2
+    w = TakeOverWait(0.5, start_ns=0)                    # matched, never publishes: bounded
+    assert w.hold(1000 * ms, 1) and w.hold(1499 * ms, 1) and not w.hold(1500 * ms, 1)
+    assert w.outcome == "timed out" and not w.hold(1600 * ms, 1)
+    w = TakeOverWait(0.5, start_ns=0)                    # young node: the actuator may be undiscovered
+    assert w.hold(100 * ms, 0) and w.hold(499 * ms, 0) and not w.hold(500 * ms, 0)
+    assert w.outcome == "no fin position publisher" and w.held == 2
+    w = TakeOverWait(0.5, start_ns=0)                    # old node, no publisher: at once
+    assert not w.hold(2000 * ms, 0) and w.outcome == "no fin position publisher" and w.held == 0
+    w = TakeOverWait(0.0, start_ns=0)                    # 0: no wait
+    assert not w.hold(0, 1) and w.outcome == "no wait"
 
 
 @pytest.mark.parametrize("kind", ["dmpc", "compensator"])

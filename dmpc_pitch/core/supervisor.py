@@ -67,6 +67,10 @@ class SupervisorParams(Params):
                                  "many periods -> safe fin command", lo=1, hi=100000)
     startup_timeout_s: float = spec(1.0, "s", "docs/telemetry.md", "before the first valid sample: wait this "
                                     "long (discovery) before giving the safe command", lo=0.0)
+    takeover_wait_s: float = spec(0.5, "s", "docs/telemetry.md", "real time, with a fin position topic: "
+                                  "before the first command, wait at most this long after the first "
+                                  "sample for the fins' position (a restart takes over from it; 0: no "
+                                  "wait)", lo=0.0)
     safe_command_rad: float = spec(0.0, "rad", "docs/telemetry.md", "fin command in failsafe (within the "
                                    "fin limit)", lo=-1.0, hi=1.0)
     recovery_slew_rad_s: float = spec(0.5, "rad/s", "docs/telemetry.md", "command rate limit from the safe "
@@ -80,6 +84,47 @@ class SupervisorParams(Params):
         if not self.ref_min_rad < self.ref_max_rad:
             raise ParameterError(f"SupervisorParams.ref_min_rad = {self.ref_min_rad!r}: expected "
                                  f"a value below ref_max_rad = {self.ref_max_rad!r}")
+
+
+class TakeOverWait:
+    """Before a real-time controller's first command: has it heard where the fins are?
+
+    A restarted controller takes over from the fin position another controller left
+    (``Supervisor.take_over``), but only if that position arrives before its first
+    command; the telemetry may be matched first (discovery is per process). So samples
+    are held (no command; the actuator keeps its last one) until the position is heard,
+    for at most ``wait_s`` after the first sample, and only while a fin position publisher
+    is matched or the node is younger than ``wait_s`` (one may not be discovered yet);
+    a controller with no fin position topic at all starts at once. Times [ns], monotonic.
+    """
+
+    def __init__(self, wait_s: float, start_ns: int):
+        self.wait_ns = int(wait_s * 1e9)
+        self.start_ns = start_ns
+        self.first_ns: int | None = None
+        self.done = wait_s <= 0.0
+        self.outcome = "no wait" if self.done else ""
+        self.held = 0
+
+    def heard(self) -> None:
+        """A fin position arrived (any value, 0 included)."""
+        if not self.done:
+            self.done, self.outcome = True, "fin position heard"
+
+    def hold(self, now_ns: int, publishers: int) -> bool:
+        """True: hold this sample (no command yet)."""
+        if self.done:
+            return False
+        if self.first_ns is None:
+            self.first_ns = now_ns
+        if now_ns - self.first_ns >= self.wait_ns:
+            self.done, self.outcome = True, "timed out"
+            return False
+        if publishers > 0 or now_ns - self.start_ns < self.wait_ns:
+            self.held += 1
+            return True
+        self.done, self.outcome = True, "no fin position publisher"
+        return False
 
 
 @dataclass

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64
 from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..config.topics import TOPICS
-from ..core.supervisor import ERROR, WARN, Supervisor
+from ..core.supervisor import ERROR, WARN, Supervisor, TakeOverWait
 from ..timing.lockstep import SamplePairing
 from .air_data import AirDataSubscriber, AirDataWait
 from .base import GraphNode, publisher_qos, subscriber_qos
@@ -63,8 +63,10 @@ class PitchControlNode(GraphNode):
         self.command_rad = 0.0
         self.last_arrival_ns = None
         self.sub_fins = None
+        self.fins_wait = None
         if not self.sim:             # a restart takes over from the fins (until its first command)
             self.sub_fins = self.loop_subscription(Float64, "deflection", self.on_deflection)
+            self.fins_wait = TakeOverWait(self.config[SAFETY].takeover_wait_s, time.monotonic_ns())
         if self.config[TELEMETRY].pitch_source == "topic":
             self.sub_pitch = self.loop_subscription(Float64, "pitch_measured", self.on_pitch)
         diag_s = self.config[SAFETY].diagnostics_period_s
@@ -98,6 +100,7 @@ class PitchControlNode(GraphNode):
         drove them; start from there without a jump (Supervisor.take_over)."""
         if self.sup.u_rad is None and msg.data != 0.0:
             self.sup.take_over(msg.data)
+        self.fins_wait.heard()
 
     def on_pitch(self, msg: Float64) -> None:
         self.sup.on_pitch(msg.data, self.now_ns())
@@ -112,11 +115,33 @@ class PitchControlNode(GraphNode):
                                       throttle_duration_sec=1.0)
             return
         if not self.sim:
-            self.last_arrival_ns = time.monotonic_ns()
+            self.last_arrival_ns = now = time.monotonic_ns()
+            if self.waiting_for_fins(now):
+                return
             self.compute(tel, True)
             return
         self.pairing.add_sample(tel.stamp_ns, tel)
         self.run_ready()
+
+    def waiting_for_fins(self, now_ns: int) -> bool:
+        """Real time, before the first command: hold the sample until the fin position is
+        heard (core.supervisor.TakeOverWait); says once how the wait ended."""
+        w = self.fins_wait
+        if w.done:
+            return False
+        if self.sup.u_rad is not None:      # a command is out already (the start-up timeout's)
+            w.done, w.outcome = True, "a command is out"
+            return False
+        if w.hold(now_ns, self.sub_fins.get_publisher_count()):
+            self.stats.count("takeover_held_samples")
+            return True
+        if w.held or w.outcome == "timed out":
+            self.get_logger().warning(
+                f"no fin position on {self.sub_fins.topic_name} within "
+                f"{self.config[SAFETY].takeover_wait_s:g} s of the first sample "
+                f"(safety.takeover_wait_s; {w.outcome}, {w.held} samples held): "
+                f"starting from the law's own start, not from the fins")
+        return False
 
     def _tick_index(self, stamp_ns) -> int | None:
         """sim-time: the reference index of the tick a sample would complete (None: none)."""
