@@ -653,11 +653,14 @@ def test_controller_against_a_replayed_flight(tmp_path, procs):
 # the separate Float64 pitch topic, live
 # --------------------------------------------------------------------------------------
 def test_float64_pitch_topic_live(tmp_path, procs):
-    """telemetry.pitch_source 'topic': Theta from pitch/measured, the Imu gives rate and stamp."""
+    """telemetry.pitch_source 'topic': Theta from pitch/measured, the Imu gives rate and stamp.
+    (No take-over wait: the first samples come within its window of the node's start, and
+    this test counts how they are judged.)"""
     from std_msgs.msg import Float64
 
     cfg = overlay(tmp_path, "topic", {"controller": {"telemetry.pitch_source": "topic",
-                                                     "safety.diagnostics_period_s": 0.2}})
+                                                     "safety.diagnostics_period_s": 0.2,
+                                                     "safety.takeover_wait_s": 0.0}})
     procs.node("controller", "controller", params=[cfg])
     peer = Peer()
     pitch_pub = peer.node.create_publisher(Float64, "pitch/measured", 10)

@@ -185,7 +185,7 @@ class Supervisor:
         self.counts = dict(watchdog_trips=0, law_faults=0, reference_rejected=0,
                            reference_clamped=0, reference_rate_limited=0, law_ticks=0, held_ticks=0,
                            between_ticks=0, failsafe_ticks=0, recoveries=0, commands=0,
-                           rate_low_trips=0)
+                           rate_low_trips=0, takeover_held=0)
         self.saturation_time_ns = 0
         self.trip_after_ns: int | None = None     # last trip: time since the last valid sample
         self.last_reason: str | None = None       # why the last Imu sample was refused (None: taken)
@@ -225,6 +225,11 @@ class Supervisor:
         if self.u_rad is None and math.isfinite(applied_rad):
             self.u_rad = clamp_fin(applied_rad, self.limit_rad, self.p.safe_command_rad)
             self._safe_given = True
+
+    def held_for_takeover(self) -> None:
+        """A sample not given to the law: the node waits for the fin position
+        (``TakeOverWait``); counted, so that received = accepted + rejected + held."""
+        self.counts["takeover_held"] += 1
 
     # -- the tick grid -----------------------------------------------------------------------
     def _ticks_at(self, stamp_ns: int, dt_ns: int | None) -> int:

@@ -134,6 +134,7 @@ class PitchControlNode(GraphNode):
             return False
         if w.hold(now_ns, self.sub_fins.get_publisher_count()):
             self.stats.count("takeover_held_samples")
+            self.sup.held_for_takeover()
             return True
         if w.held or w.outcome == "timed out":
             self.get_logger().warning(
