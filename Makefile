@@ -44,6 +44,9 @@ install/.built: $(VENV)/.deps $(SOURCES)
 	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
 	$(VENV)/bin/colcon --log-base log build --symlink-install --base-paths . \
 	    --build-base build --install-base install 2>&1 | tail -3
+	@# bytecode written once here: every node process would otherwise compile the package
+	@# again at its start (PYTHONDONTWRITEBYTECODE, set on some machines, stops Python doing it)
+	$(VPY) -m compileall -q -j 0 dmpc_pitch
 	touch $@
 
 install: install/.built

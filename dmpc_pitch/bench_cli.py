@@ -24,6 +24,8 @@ SUITES = {
     "soak": ("dmpc_pitch.bench.soak_bench", "hours of lockstep and minutes of real time: memory, misses"),
     "live": ("dmpc_pitch.bench.live_bench", "what the live node (Foxglove) costs the real-time loop"),
     "tune": ("dmpc_pitch.bench.tune_bench", "tuning Monte Carlo: in process against 2 Dask workers"),
+    "startup": ("dmpc_pitch.bench.startup_bench",
+                "node processes' start-up: imports with and without bytecode, against scipy.signal"),
     "tuned": ("dmpc_pitch.bench.tuned_graph_bench",
               "the tuned designs through the node graph (sim and real time) against the batch"),
 }

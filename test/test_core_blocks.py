@@ -164,3 +164,70 @@ def test_bad_configuration_names_the_field(cls, field, value, words):
 def test_unknown_parameter_is_refused():
     with pytest.raises(ParameterError, match="unknown parameter"):
         RocketParams.from_dict({"mass": 3.0})
+
+
+# --------------------------------------------------------------------------------------
+# core.lti's conversions are scipy.signal's (written out to keep scipy.signal out of the
+# node processes' start-up)
+# --------------------------------------------------------------------------------------
+def _random_tf(rng, order: int, proper: str):
+    """num/den with stable poles (real, or a complex pair), den not monic."""
+    poles = list(-rng.uniform(0.5, 50.0, order))
+    if order >= 2 and rng.random() < 0.5:
+        re, im = -rng.uniform(0.5, 20.0), rng.uniform(0.5, 30.0)
+        poles[:2] = [complex(re, im), complex(re, -im)]
+    den = np.real(np.poly(poles)) * rng.uniform(0.2, 5.0)
+    n_num = {"strict": order, "biproper": order + 1, "low": max(1, order - 1)}[proper]
+    return rng.normal(size=n_num) * rng.uniform(0.1, 100.0), den
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_lti_conversions_equal_scipy_signal(seed):
+    """tf2ss, ss2tf and cont2discrete (zoh, foh, tustin) against scipy.signal on random
+    single-input systems of order 1-4, proper and strictly proper."""
+    import scipy.signal
+
+    from dmpc_pitch.core import lti
+
+    rng = np.random.default_rng(seed)
+    order = 1 + seed % 4
+    num, den = _random_tf(rng, order, ("strict", "biproper", "low")[seed % 3])
+    ours, ref = lti.tf2ss(num, den), scipy.signal.tf2ss(num, den)
+    for a, b in zip(ours, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
+    A, B, C, D = ref
+    for a, b in zip(lti.ss2tf(A, B, C, D), scipy.signal.ss2tf(A, B, C, D), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * np.max(np.abs(b)))
+    dt = rng.uniform(1e-3, 2e-2)
+    for method in ("zoh", "foh", "tustin", "bilinear"):
+        got, want = lti.cont2discrete(ref, dt, method), scipy.signal.cont2discrete(ref, dt, method=method)
+        for a, b in zip(got[:4], want[:4], strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12, err_msg=method)
+        assert got[4] == want[4]
+
+
+def test_lti_conversion_bad_input():
+    from dmpc_pitch.core import lti
+
+    with pytest.raises(ValueError, match="improper"):
+        lti.tf2ss([1.0, 2.0, 3.0], [1.0, 1.0])
+    with pytest.raises(ValueError, match="denominator"):
+        lti.tf2ss([1.0], [0.0, 0.0])
+    with pytest.raises(ValueError, match="expected one of"):
+        lti.cont2discrete(lti.tf2ss([1.0], [1.0, 1.0]), 0.01, "impulse")
+
+
+def test_node_processes_do_not_import_scipy_signal():
+    """The node modules start without scipy.signal, scipy.stats, python-control or
+    matplotlib (each costs a second or more of every node process's start-up)."""
+    import subprocess
+    import sys
+
+    from dmpc_pitch.config.kinds import NODE_KINDS
+
+    heavy = ("scipy.signal", "scipy.stats", "control", "matplotlib")
+    code = ("import importlib, sys\n"
+            f"for m in {[k.module for k in NODE_KINDS.values()]!r}: importlib.import_module(m)\n"
+            f"print(' '.join(h for h in {heavy!r} if h in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"a node module imports {out.stdout.strip()}"

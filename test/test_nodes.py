@@ -147,7 +147,8 @@ def test_ros2_run_layout(procs):  # noqa: F811
     for exe, pattern in READY.items():
         procs.wait_line(exe, pattern, timeout=90.0)
     codes = procs.stop(*NODES)
-    assert codes == dict.fromkeys(NODES, 0), {n: procs.output(n)[-500:] for n in NODES}
+    bad = {n: c for n, c in codes.items() if c != 0}
+    assert not bad, "\n".join(f"--- {n} (status {c}):\n{procs.output(n)}" for n, c in bad.items())
 
 
 BAD_START = {

@@ -39,9 +39,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from .body_linear import BodyCoefficients, coefficients
+from .lti import ss2tf
 from .params import Params, RocketParams, spec
 
 STATES = ("u_m_s", "w_m_s", "Q_rad_s", "Theta_rad")
@@ -222,7 +222,7 @@ def linearize(p: RocketParams, bp: NonlinearBodyParams | None = None, x0=None, d
 def short_period_coefficients(p: RocketParams, bp: NonlinearBodyParams | None = None) -> BodyCoefficients:
     """Q/delta of the (w, Q) block of the Jacobian, in eq. (9)'s form ne (b1 s + b0)/(s^2 + a1 s + a0)."""
     A, B, _ = linearize(p, bp)
-    num, den = scipy.signal.ss2tf(A[1:3, 1:3], B[1:3, None], np.array([[0.0, 1.0]]), np.zeros((1, 1)))
+    num, den = ss2tf(A[1:3, 1:3], B[1:3, None], np.array([[0.0, 1.0]]), np.zeros((1, 1)))
     num, den = num[0] / den[0], den / den[0]
     return BodyCoefficients(a1=den[1], a0=den[2], b1=num[1] / p.ne, b0=num[2] / p.ne, ne=p.ne)
 

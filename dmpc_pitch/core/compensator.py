@@ -5,7 +5,7 @@
 
 Eq. (24) prints w_s^2 in the denominator; with w_f^2 Gf has unit DC gain, which is the
 only reading that makes it a filter (docs/paper_gaps.md, gap 6). Gf is discretized with
-scipy.signal.cont2discrete (method from CompensatorParams.discretization). Eq. (23) is
+core.lti.cont2discrete (method from CompensatorParams.discretization). Eq. (23) is
 written once, as the shared linear form (``linear_form``), which the law's step, the
 batch simulator and the margin analysis all use.
 """
@@ -13,9 +13,9 @@ batch simulator and the margin analysis all use.
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
 
 from .linear_law import LinearForm, LinearLaw
+from .lti import cont2discrete, tf2ss
 from .params import CompensatorParams
 
 
@@ -27,8 +27,8 @@ def rate_filter_tf(p: CompensatorParams):
 
 def rate_filter_discrete(p: CompensatorParams, Ts_s: float):
     """Discrete (A, B, C, D) of Gf at ``Ts_s`` [s]."""
-    A, B, C, D, _ = scipy.signal.cont2discrete(
-        scipy.signal.tf2ss(*rate_filter_tf(p)), Ts_s, method=p.discretization)
+    A, B, C, D, _ = cont2discrete(
+        tf2ss(*rate_filter_tf(p)), Ts_s, method=p.discretization)
     return A, B[:, 0], C[0], float(D[0, 0])
 
 

@@ -47,12 +47,11 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.signal
 
 from .decomposition import Decomposition, DecompositionError, decompose, integrator_count
 from .delay import split_delay_matrices
 from .linear_law import LinearForm, LinearLaw
-from .lti import StateSpace
+from .lti import StateSpace, cont2discrete, ss2tf, tf2ss
 from .params import DMPCParams, ParameterError
 
 
@@ -106,9 +105,9 @@ def _c2d_tf(num, den, Ts: float):
     zero up to rounding for a strictly proper model; it is removed so tf2ss sees a
     strictly proper discrete model (and does not warn about it).
     """
-    A, B, C, D = scipy.signal.tf2ss(num, den)
-    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B, C, D), Ts, method="zoh")
-    num_d, den_d = scipy.signal.ss2tf(Ad, Bd, Cd, Dd)
+    A, B, C, D = tf2ss(num, den)
+    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), Ts, method="zoh")
+    num_d, den_d = ss2tf(Ad, Bd, Cd, Dd)
     num_d = np.atleast_1d(np.squeeze(num_d))
     scale = np.max(np.abs(num_d)) if num_d.size else 1.0
     while num_d.size > 1 and abs(num_d[0]) <= 1e-12 * scale:
@@ -117,7 +116,7 @@ def _c2d_tf(num, den, Ts: float):
 
 
 def _realize(num_d, den_d, realization: str):
-    A, B, C, _D = scipy.signal.tf2ss(num_d, den_d)
+    A, B, C, _D = tf2ss(num_d, den_d)
     if realization == "observable":
         A, B, C = A.T, C.T, B.T
     return A, B[:, 0], C[0]

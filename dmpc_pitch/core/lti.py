@@ -9,6 +9,12 @@ instant to the next by the exact discretization of the chosen input hold:
 Discretizations come from scipy (``scipy.linalg.expm`` of the augmented matrix, the same
 construction as ``scipy.signal.cont2discrete``) and are cached per step length in
 integer nanoseconds, so a fixed-rate loop computes them once.
+
+The single-input conversions ``tf2ss``, ``ss2tf`` and ``cont2discrete`` are
+scipy.signal's own formulas (scipy 1.17, ``signal._lti_conversion``), written out here
+because importing ``scipy.signal`` (it imports ``scipy.stats``) takes about 1.2 s of CPU,
+more than half of every node process's start-up; the tests check them against
+scipy.signal on random systems. Only scipy.linalg and numpy are imported.
 """
 
 from __future__ import annotations
@@ -17,9 +23,80 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 HOLDS = ("zoh", "foh")
+C2D_METHODS = ("zoh", "foh", "tustin", "bilinear")
+
+
+# --------------------------------------------------------------------------------------
+# Conversions (single input; scipy.signal's formulas, see the module docstring)
+# --------------------------------------------------------------------------------------
+def _normalize(num, den):
+    """scipy.signal.normalize for one numerator: leading zeros off, den monic."""
+    den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
+    if den.size == 0:
+        raise ValueError("denominator: expected at least one nonzero coefficient")
+    num = np.atleast_1d(np.asarray(num, dtype=float)) / den[0]
+    den = den / den[0]
+    lead = 0
+    while lead < num.size - 1 and abs(num[lead]) <= 1e-14:
+        lead += 1
+    return num[lead:], den
+
+
+def tf2ss(num, den):
+    """Controllable canonical (A, B, C, D) of num/den (``scipy.signal.tf2ss``)."""
+    num, den = _normalize(num, den)
+    M, K = num.size, den.size
+    if M > K:
+        raise ValueError(f"improper transfer function: numerator degree {M - 1} > "
+                         f"denominator degree {K - 1}")
+    num = np.concatenate([np.zeros(K - M), num])[None, :]
+    D = num[:, :1].copy()
+    if K == 1:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), D
+    A = np.vstack([-den[None, 1:], np.eye(K - 2, K - 1)])
+    B = np.eye(K - 1, 1)
+    C = num[:, 1:] - np.outer(num[:, 0], den[1:])
+    return A, B, C, D
+
+
+def ss2tf(A, B, C, D):
+    """(num, den) of a single-input, single-output (A, B, C, D) (``scipy.signal.ss2tf``):
+    num is 2-D (one row), den = det(sI - A)."""
+    A, B = np.atleast_2d(A), np.atleast_2d(B)
+    C, D = np.atleast_2d(C), np.atleast_2d(D)
+    den = np.poly(A)
+    num = np.empty((C.shape[0], A.shape[0] + 1))
+    for k in range(C.shape[0]):
+        num[k] = np.poly(A - B[:, :1] @ C[k:k + 1, :]) + (D[k, 0] - 1.0) * den
+    return num, den
+
+
+def cont2discrete(system, dt_s: float, method: str = "zoh"):
+    """(Ad, Bd, Cd, Dd, dt) of a continuous (A, B, C, D) (``scipy.signal.cont2discrete``
+    for zoh, foh and tustin/bilinear)."""
+    A, B, C, D = (np.atleast_2d(np.asarray(x, dtype=float)) for x in system)
+    n, m = A.shape[0], B.shape[1]
+    if method == "zoh":
+        M = np.zeros((n + m, n + m))
+        M[:n, :n], M[:n, n:] = A * dt_s, B * dt_s
+        E = scipy.linalg.expm(M)
+        return E[:n, :n], E[:n, n:], C, D, dt_s
+    if method == "foh":
+        M = np.zeros((n + 2 * m, n + 2 * m))
+        M[:n, :n], M[:n, n:n + m] = A * dt_s, B * dt_s
+        M[n:n + m, n + m:] = np.eye(m)
+        E = scipy.linalg.expm(M)
+        ms11, ms12, ms13 = E[:n, :n], E[:n, n:n + m], E[:n, n + m:]
+        return ms11, ms12 - ms13 + ms11 @ ms13, C, D + C @ ms13, dt_s
+    if method in ("tustin", "bilinear"):
+        ima = np.eye(n) - 0.5 * dt_s * A
+        Ad = np.linalg.solve(ima, np.eye(n) + 0.5 * dt_s * A)
+        Bd = np.linalg.solve(ima, dt_s * B)
+        Cd = np.linalg.solve(ima.T, C.T).T
+        return Ad, Bd, Cd, D + 0.5 * (C @ Bd), dt_s
+    raise ValueError(f"method = {method!r}: expected one of {C2D_METHODS}")
 
 
 @dataclass(frozen=True)
@@ -33,8 +110,7 @@ class StateSpace:
 
     @classmethod
     def from_tf(cls, num, den) -> StateSpace:
-        A, B, C, D = scipy.signal.tf2ss(np.atleast_1d(num).astype(float),
-                                        np.atleast_1d(den).astype(float))
+        A, B, C, D = tf2ss(num, den)
         return cls(A, B, C, D)
 
     @property
