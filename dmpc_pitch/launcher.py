@@ -155,8 +155,12 @@ class ProcessGroup:
                 r.join(timeout=2.0)
 
     def stop_all(self, last: tuple[str, ...] = ("recorder",)) -> None:
-        first = [n for n in self.procs if n not in last]
-        self.stop(first)
+        """The controllers first, while their telemetry still flows (a plant or sensor that
+        stopped first would trip their watchdog: a false ERROR at every stop; the actuator
+        holds the last command meanwhile), then the other nodes, the recorder last."""
+        controllers = [n for n in self.procs if n in CONTROLLER_NODE.values()]
+        self.stop(controllers)
+        self.stop([n for n in self.procs if n not in last and n not in controllers])
         self.stop([n for n in self.procs if n in last], t_int=15.0)
 
 

@@ -113,11 +113,31 @@ def test_watchdog_fires_after_n_periods_and_reports():
 
 
 def test_waiting_for_first_sample_gives_safe_value_after_deadline():
+    """A loop still starting (no sample yet) is not a fault: the safe value after the
+    deadline, said once (OK level), health WARN; a louder WARN if nothing comes for 10x the
+    deadline (at least 10 s). Samples that came but were all refused: ERROR."""
     sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
     assert sup.on_timer(0) is None and sup.health().level == WARN
     assert sup.on_timer(50 * TS_NS) is None
-    assert sup.on_timer(51 * TS_NS) == 0.0 and sup.health().level == ERROR
+    assert sup.on_timer(51 * TS_NS) == 0.0
+    h = sup.health()
+    assert h.level == WARN and "waiting for the first sample" in h.message
+    assert [lv for lv, _ in sup.take_events()] == [OK]
     assert sup.counts["watchdog_trips"] == 0                   # not a trip: never ran
+    for k in range(52, 1001):               # up to 10.00 s
+        sup.on_timer(k * TS_NS)
+    assert sup.take_events() == []
+    sup.on_timer(1002 * TS_NS)                                 # 10.02 s: nothing at all
+    ev = sup.take_events()
+    assert [lv for lv, _ in ev] == [WARN] and "still no telemetry 10 s" in ev[0][1]
+    sup.on_timer(2000 * TS_NS)
+    assert sup.take_events() == []                             # once
+    # samples that came and were refused: a fault
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
+    sup.on_timer(0)
+    assert sup.on_imu(ImuSample(10 * TS_NS, wy_rad_s=math.nan), 10 * TS_NS) is None
+    assert sup.on_timer(51 * TS_NS) == 0.0 and sup.health().level == ERROR
+    assert ERROR in [lv for lv, _ in sup.take_events()]
     # with a take-over position the way to the safe value is slewed
     sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
     sup.on_timer(0)

@@ -170,6 +170,7 @@ class Supervisor:
         self.u_rad: float | None = None          # last command given out
         self._safe_given = False                  # a safe command was given since the law ran
         self._held_from_rest = False              # start-up timeout: fins at the safe value from rest
+        self._silence_warned = False              # "still no telemetry" said (never a sample)
         self._rate_low = False                    # FAILSAFE because the telemetry rate is too low
         self._ref_in = 0.0
         self._ref: float | None = None
@@ -363,6 +364,10 @@ class Supervisor:
             self._offset_warned = False
             self._event(OK, "telemetry clock agrees with the node's clock again")
 
+    def _samples_seen(self) -> bool:
+        """Any sample received (valid or refused) since the start."""
+        return bool(self.filter.accepted or self.filter.rejected)
+
     def on_timer(self, now_ns: int) -> float | None:
         """Watchdog check once per period: the safe command when it has fired, else None."""
         if self._start_ns is None:
@@ -377,8 +382,19 @@ class Supervisor:
             elif not self._safe_given:
                 self._held_from_rest = True
             if not self._safe_given:
-                self._event(ERROR, f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
-                                   f"(safety.startup_timeout_s): fins at the safe value")
+                if self._samples_seen():           # samples came, none valid: a fault
+                    self._event(ERROR, f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
+                                       f"(safety.startup_timeout_s): fins at the safe value")
+                else:                              # nothing yet: a loop that is still starting
+                    self._event(OK, f"no telemetry yet {self.p.startup_timeout_s:g} s after the start "
+                                    f"(safety.startup_timeout_s): fins at the safe value until the "
+                                    f"first valid sample")
+            silent_s = max(10.0, 10.0 * self.p.startup_timeout_s)
+            if (not self._silence_warned and not self._samples_seen()
+                    and now_ns - self._start_ns > silent_s * 1e9):
+                self._silence_warned = True
+                self._event(WARN, f"still no telemetry {silent_s:g} s after the start: "
+                                  f"is the Imu topic right? (fins at the safe value)")
         else:
             last = self._last_valid_ns
             if now_ns - last <= self.p.watchdog_periods * self.Ts_ns:
@@ -536,6 +552,8 @@ class Supervisor:
         prev, self._window = self._window, v
         delta = {k: v[k] - prev.get(k, 0) for k in ("rejected", "watchdog_trips", "law_faults",
                                                      "reference_rejected", "reference_clamped")}
+        if self.state == WAITING and self._safe_given and not self._samples_seen():
+            return Health(WARN, "waiting for the first sample: fins at the safe value", v)
         if self.state == FAILSAFE or (self.state == WAITING and self._safe_given):
             why = "telemetry too slow" if self._rate_low else "no valid telemetry"
             return Health(ERROR, f"{why}: fins at the safe value", v)
