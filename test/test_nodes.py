@@ -185,6 +185,15 @@ BAD_START = {
                      r".*-p controller:Tr_s:=abc"),
     "not_utf8": ("controller", ["--params-file", "{LATIN1}"],
                  r"^controller: (cannot start|bad parameter): .*(UTF-8|utf-8|octet|byte)"),
+    "duplicate_key": ("controller", ["--params-file", "{DUP}"],
+                      r"^controller: bad parameter: params file .*dup\.yaml: controller: parameter Tr_s "
+                      r"twice \(lines 3 and 5\); expected each key once$"),
+    "huge_file": ("controller", ["--params-file", "{HUGE}"],
+                  r"^controller: bad parameter: params file .*huge\.yaml: 1\.3 MB; expected a params "
+                  r"file of at most 1000 kB"),
+    "Tr_below_Ts": ("controller", ["-p", "Tr_s:=0.001"],
+                    r"^controller: bad parameter: .*Tr_s = 0\.001: expected at least the sampling time "
+                    r"Ts = 0\.01 s"),
     "own_section_unknown": ("actuator", ["--params-file", "{OWN}"],
                             r"^actuator: bad parameter: unknown parameter Tr_s "
                             r"\(from .*own\.yaml \(actuator\)\)"),
@@ -198,6 +207,8 @@ def _param_files(folder: Path) -> dict[str, str]:
         "WRONG": "controller:\n  ros__parameters:\n    Tr_s: abc\n",
         "LATIN1": "controller:\n  ros__parameters:\n    realization: 'compa\xf1ion'\n",
         "OWN": "actuator:\n  ros__parameters:\n    Tr_s: 2.0\n",
+        "DUP": "controller:\n  ros__parameters:\n    Tr_s: 2.0\n    H: 5\n    Tr_s: 3.0\n",
+        "HUGE": "controller:\n  ros__parameters:\n" + "".join(f"    k{i:06d}: 1.0\n" for i in range(75_000)),
     }
     out = {}
     for key, text in files.items():
@@ -316,6 +327,8 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
             ("controller", "Tr_s", "fast", False, r"[Ww]rong parameter type"),
             ("compensator", "Kp", math.inf, False, r"Kp = inf: expected a finite number"),
             ("compensator", "zeta_f", 0.9, False, r"read-only"),
+            ("controller", "Tr_s", 1.0e-300, False, r"Tr_s = 1e-300: expected at least the sampling "
+                                                     r"time Ts = 0\.01 s"),                # the floor
             ("compensator", "Kp", -2.0, True, r""),
             ("controller", "Tr_s", 2.0, True, r""),
         ]

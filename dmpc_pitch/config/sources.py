@@ -100,6 +100,23 @@ class Entry:
         return f"{self.source} ({key})"
 
 
+#: a params file larger than this is refused before it is read (a 50 MB file of unknown
+#: keys once kept a node busy for minutes at start-up)
+MAX_PARAMS_FILE_BYTES = 1_000_000
+
+
+def _refuse_duplicates(mapping, path: Path, what: str, prefix: str) -> None:
+    """A key twice in one YAML mapping (YAML keeps the last silently): ParameterError naming
+    the key and both lines."""
+    seen: dict[str, int] = {}
+    for k, _v in mapping.value:
+        line = k.start_mark.line + 1
+        if k.value in seen:
+            raise ParameterError(f"params file {path}: {what} {prefix}{k.value!s} twice (lines "
+                                 f"{seen[k.value]} and {line}); expected each key once")
+        seen[k.value] = line
+
+
 def key_matches(key: str, node_fqn: str) -> bool:
     """rclpy's rule: '/*' matches one '/name' token, '/**' any number (a regex over the FQN)."""
     k = key if key.startswith("/") else "/" + key
@@ -144,6 +161,11 @@ class ParamSources:
 
         path = Path(path)
         try:
+            size = path.stat().st_size
+            if size > MAX_PARAMS_FILE_BYTES:
+                raise ParameterError(f"params file {path}: {size / 1e6:.1f} MB; expected a params file of "
+                                     f"at most {MAX_PARAMS_FILE_BYTES // 1000} kB (the package's own are "
+                                     f"under 10 kB)")
             data = path.read_bytes()
         except OSError as exc:
             raise ParameterError(f"params file {path}: cannot read it ({exc.strerror or exc})") from None
@@ -167,6 +189,7 @@ class ParamSources:
     def _nodes(self, mapping, prefix: str, path: Path) -> None:
         import yaml
 
+        _refuse_duplicates(mapping, path, "node section", prefix)
         for k, v in mapping.value:
             key = f"{prefix}/{k.value}" if prefix else str(k.value)
             if not isinstance(v, yaml.MappingNode):
@@ -186,6 +209,7 @@ class ParamSources:
             return
         if not isinstance(mapping, yaml.MappingNode):
             raise ParameterError(f"params file {path}: {key}: ros__parameters must be a mapping")
+        _refuse_duplicates(mapping, path, f"{key}: parameter", prefix)
         for k, v in mapping.value:
             name = f"{prefix}{k.value}"
             if isinstance(v, yaml.MappingNode):

@@ -272,7 +272,8 @@ class DMPCParams(Params):
     """
 
     H: int = spec(5, "samples", "eq. (14)", "coincidence horizon H", lo=1, hi=10000)
-    Tr_s: float = spec(7.0, "s", "Sec. 3.1", "reference-model time Tr", lo=0.0, lo_open=True,
+    Tr_s: float = spec(7.0, "s", "Sec. 3.1", "reference-model time Tr (at least the sampling "
+                       "time Ts: checked where the design gets Ts)", lo=0.0, lo_open=True,
                        runtime=True)
     ar_reading: str = spec("exp(-Ts/Tr)", "", "eq. (17), docs/paper_gaps.md, gap 3",
                            "how Tr gives the reference pole ar",
@@ -288,6 +289,10 @@ class DMPCParams(Params):
 
     def ar(self, Ts_s: float) -> float:
         """Reference-model pole ar from Tr at the sampling time Ts (docs/paper_gaps.md, gap 3)."""
+        if not self.Tr_s >= Ts_s:
+            raise ParameterError(f"DMPCParams.Tr_s = {self.Tr_s!r}: expected at least the sampling time "
+                                 f"Ts = {Ts_s:g} s (a reference model faster than one sample is "
+                                 f"no trajectory: ar = 0 and gains without bound)")
         k = 1.0 if self.ar_reading == "exp(-Ts/Tr)" else 3.0
         return math.exp(-k * Ts_s / self.Tr_s)
 
