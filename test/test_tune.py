@@ -265,6 +265,8 @@ def _g0_zero_config(tmp_path) -> str:
     (["--H", "0", "5"], "SearchParams.H"),
     (["--config", "no_such_file.yaml"], "no_such_file"),
     (["--controller", "dmpc", "--param-that-is-not"], None),
+    (["--scheduler", "notaurl"], r"--scheduler 'notaurl': expected a Dask scheduler address tcp://HOST:PORT"),
+    (["--scheduler", "tcp://127.0.0.1"], r"--scheduler 'tcp://127.0.0.1': expected"),
 ])
 def test_bad_input_is_one_line(argv, match, capsys, tmp_path):
     if match is None:

@@ -46,6 +46,16 @@ def _option(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+def check_scheduler_address(address: str) -> None:
+    """--scheduler: ``[PROTOCOL://]HOST:PORT``; ValueError naming it otherwise."""
+    import re
+
+    m = re.fullmatch(r"(?:(?:tcp|tls|ws|wss|ucx)://)?([^\s/:\[\]]+|\[[0-9a-fA-F:]+\]):(\d{1,5})", address)
+    if not m or not 0 < int(m.group(2)) < 65536:
+        raise ValueError(f"--scheduler {address!r}: expected a Dask scheduler address "
+                         f"tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", default=[], metavar="FILE",
                         help="params file(s) with the rocket model and the loop, as for dmpc-pitch run "
@@ -186,6 +196,8 @@ def run(args) -> int:
         bases = {k: base_scenario(files[k], k) for k in kinds}
         for k in kinds:
             check_inputs(bases[k], (k,), unc, req, sp)
+        if args.scheduler is not None:
+            check_scheduler_address(args.scheduler)
     except (ParameterError, FileNotFoundError, ValueError) as exc:
         print(f"dmpc-pitch tune: {exc}", file=sys.stderr)
         return 2
@@ -201,8 +213,10 @@ def run(args) -> int:
     except KeyboardInterrupt:
         status = 130
         progress("interrupted: writing what was found so far")
-    except OSError as exc:
-        print(f"dmpc-pitch tune: cannot use the Dask cluster: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:          # distributed: unreachable, refused, bad address
+        where = f"the Dask scheduler {args.scheduler}" if args.scheduler else "the local Dask cluster"
+        print(f"dmpc-pitch tune: cannot use {where}: {str(exc).splitlines()[0] if str(exc) else exc!r}",
+              file=sys.stderr)
         return 2
     finally:
         if pool is not None:
