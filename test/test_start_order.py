@@ -27,14 +27,14 @@ class Peer:
     """A test node: publishers made on request, first-message send times per topic; spun
     in the test's thread (``wait``), so that entities can be made between spins."""
 
-    def __init__(self, domain: int, topics: dict):
+    def __init__(self, domain: int, topics: dict, name: str = "start_order_peer"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("start_order_peer", context=self.ctx)
+        self.node = rclpy.create_node(name, context=self.ctx)
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.first: dict[str, tuple] = {}
@@ -70,8 +70,8 @@ class Peer:
 def peer_factory(ros_domain):  # noqa: F811
     made = []
 
-    def make(topics):
-        made.append(Peer(ros_domain, topics))
+    def make(topics, name: str = "start_order_peer"):
+        made.append(Peer(ros_domain, topics, name))
         return made[-1]
     yield make
     for p in made:
@@ -96,6 +96,11 @@ def test_real_time_actuator_starts_once_a_command_publisher_is_there(procs, peer
     sent, seq, msg = peer.first["/fin/deflection"]
     assert seq == 1 and sent >= t_pub and msg.data == 0.0
     assert cmd.get_subscription_count() == 1
+    # a second command publisher (another node) is said once, named, beside the first
+    other = peer_factory({}, name="intruder")
+    other.node.create_publisher(Float64, "/fin/command", other.qos)
+    procs.wait_line("actuator", r"WARN.*a second publisher on /fin/command: /intruder, besides "
+                                r"/start_order_peer")
 
 
 def test_real_time_plant_flies_from_the_first_deflection(procs, peer_factory):  # noqa: F811
@@ -179,3 +184,26 @@ def test_sim_time_recorder_gate_timeout_names_what_is_missing(procs, peer_factor
     peer.wait(lambda: gate.get_subscription_count() >= 1, "the recorder's /pitch/true")
     line = procs.wait_line("recorder", r"subscribing /pitch/true")
     assert "without a publisher matched on /fin/command" in line
+
+
+def test_source_rule_names_a_second_publisher_once_and_takes_a_hand_over():
+    """nodes.sources.SourceRule: the first publisher is the source; another one is said once
+    (again if it leaves and comes back); the source gone and a new node there: a hand-over."""
+    from dmpc_pitch.nodes.sources import SourceRule
+
+    r = SourceRule("/fin/command")
+    assert r.update([]) == [] and r.source is None
+    assert r.update(["/controller"]) == [] and r.source == "/controller"
+    (lv, text), = r.update(["/controller", "/intruder"])
+    assert lv == "warn" and "/intruder, besides /controller" in text and r.count == 1
+    assert r.update(["/controller", "/intruder"]) == []             # once
+    assert r.update(["/controller"]) == []
+    assert [lv for lv, _ in r.update(["/controller", "/intruder"])] == ["warn"] and r.count == 2
+    # a restart: the controller is gone, a new one publishes
+    (lv, text), = r.update(["/controller2"])
+    assert lv == "info" and "now published by /controller2 (/controller is gone" in text
+    assert r.source == "/controller2" and r.count == 2
+    # both in the graph (a dead participant not yet gone): the new one is a second source
+    r = SourceRule("/fin/command")
+    r.update(["/controller"])
+    assert [lv for lv, _ in r.update(["/controller", "/controller2"])] == ["warn"]

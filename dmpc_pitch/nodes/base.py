@@ -30,6 +30,7 @@ from ..core.params import ParameterError
 from ..timing.realtime import grid_time
 from ..timing.stats import NodeStats
 from . import ros_params
+from .sources import SourceRule
 from .spin import make_spinner
 from .stop import stop_request
 
@@ -103,16 +104,38 @@ class GraphNode(DescribedNode):
         self.sim = bool(self.get_parameter("use_sim_time").value)
         self.stats = NodeStats(self.get_name(), "sim" if self.sim else "real")
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.sources: dict[str, SourceRule] = {}     # input topic -> who publishes it (nodes.sources)
+        self.sources_timer = None
 
     # -- topics --------------------------------------------------------------------------
     def loop_publisher(self, msg_type, key: str):
         return self.create_publisher(msg_type, TOPICS[key].name, publisher_qos(self.runtime.queue_depth))
 
     def loop_subscription(self, msg_type, key: str, callback, sensor_data: bool = False, raw: bool = False):
-        """``raw``: the callback gets the serialized bytes (the node decodes them itself)."""
-        return self.create_subscription(msg_type, TOPICS[key].name, callback,
-                                        subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data),
-                                        raw=raw)
+        """``raw``: the callback gets the serialized bytes (the node decodes them itself).
+        Its publishers are watched: a second one is said once (``nodes.sources``)."""
+        sub = self.create_subscription(msg_type, TOPICS[key].name, callback,
+                                       subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data),
+                                       raw=raw)
+        self.sources.setdefault(sub.topic_name, SourceRule(sub.topic_name))
+        if self.sources_timer is None:               # made here, in the constructor (EventsExecutor)
+            self.sources_timer = self.create_timer(SOURCES_PERIOD_S, self.check_sources, clock=self.wall)
+        return sub
+
+    def check_sources(self) -> None:
+        """Once a second: the publishers of every input topic, by node (the ROS graph)."""
+        log = self.get_logger()
+        for topic, rule in self.sources.items():
+            names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                     for i in self.get_publishers_info_by_topic(topic)]
+            before = rule.count
+            for level, text in rule.update(names):
+                if level == "warn":
+                    log.warning(text)
+                else:
+                    log.info(text)
+            if rule.count > before:
+                self.stats.count("second_sources", rule.count - before)
 
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -151,6 +174,8 @@ def _one_line(exc: BaseException) -> str:
 #: teardown longer than this [s] dumps every thread's traceback to stderr and exits 1
 #: (below the launcher's 5 s between SIGINT and SIGTERM, so a hang is reported, not killed)
 TEARDOWN_LIMIT_S = 4.0
+#: how often a node looks at who publishes its inputs [s] (nodes.sources)
+SOURCES_PERIOD_S = 1.0
 #: longest wait inside one spin_once [s]: the latency of a stop request
 SPIN_TIMEOUT_S = 0.1
 
