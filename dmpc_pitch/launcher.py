@@ -383,6 +383,11 @@ def _wait_ready(m: Managed, timeout_s: float, stop) -> None:
         time.sleep(0.05)
 
 
+#: ``run``'s exit status when the loop flew to its end in real time but its recorder ended
+#: before (disk full, killed): the flight is not stopped for its logger, the status says it
+RECORDING_LOST_STATUS = 3
+
+
 def run(args) -> int:
     try:
         p = plan(args)
@@ -413,6 +418,7 @@ def run(args) -> int:
           f"{'until stopped' if p.duration_s is None else f'{p.duration_s:g} s'}{extra}; logs in {log_dir}",
           flush=True)
     status, why = 0, "run complete"
+    recording_lost: str | None = None      # real time: the recorder ended, the flight went on
     try:
         for node in p.nodes:
             m = group.start(node, p.commands[node], p.env, p.placement if node in p.placed else None)
@@ -427,7 +433,12 @@ def run(args) -> int:
             done = group.exited()
             if "plant" in done and done["plant"] == 0:
                 break
-            failed = {n: rc for n, rc in done.items()}
+            if ("recorder" in done and recording_lost is None and not args.sim_time
+                    and len(done) == 1):
+                recording_lost = _recording_lost(group.procs["recorder"], progress.sim_t)
+                print(f"[run] RECORDING STOPPED: {recording_lost}; the loop flies on to its end "
+                      f"(exit status {RECORDING_LOST_STATUS})", file=sys.stderr, flush=True)
+            failed = {n: rc for n, rc in done.items() if not (n == "recorder" and recording_lost)}
             if failed:
                 n, rc = next(iter(failed.items()))
                 status, why = 1, f"{n} exited with status {rc}"
@@ -443,7 +454,8 @@ def run(args) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     bad = {n: m.popen.returncode for n, m in group.procs.items()
-           if m.popen.returncode not in CLEAN_STOP and not why.startswith(n + " ")}
+           if m.popen.returncode not in CLEAN_STOP and not why.startswith(n + " ")
+           and not (n == "recorder" and recording_lost)}
     if bad and status in (0, 130):
         status, why = 1, ", ".join(f"{n} ended with status {rc}" for n, rc in bad.items())
     if status == 1:
@@ -454,11 +466,19 @@ def run(args) -> int:
     left = group.alive()
     if left:
         status, why = 1, f"{why}; still running: {', '.join(left)}"
+    if recording_lost and status == 0:
+        status, why = RECORDING_LOST_STATUS, f"run complete, but the recording stopped: {recording_lost}"
     if "recorder" in group.procs:
         _report_recording(group.procs["recorder"])
     print(f"[run] {why} (t = {progress.sim_t:g} s); logs in {log_dir}",
           file=sys.stderr if status else sys.stdout, flush=True)
     return status
+
+
+def _recording_lost(m: Managed, t_s: float) -> str:
+    """What the run says once when its recorder ended before it: when, status, last line."""
+    tail = next((ln for ln in reversed(m.lines) if ln.strip()), "")
+    return f"recorder exited with status {m.popen.returncode} at t = {t_s:g} s (last line: {tail.strip()})"
 
 
 def _report_recording(m: Managed) -> None:

@@ -122,6 +122,29 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     assert not [n for n, pid in pids.items() if _alive(pid)], out
 
 
+def test_a_recorder_that_dies_does_not_end_a_real_time_flight(tmp_path):
+    """Real time (the flight is the point: a logger's failure must not stop it): the
+    recorder is killed mid-run; the loop flies to its end, the launcher says once that the
+    recording stopped, and the run's exit status is 3, not 0."""
+    with free_domain() as d:
+        proc = _start(["--real-time", "--duration", "4", "--record", str(tmp_path / "rec")], tmp_path, d)
+        try:
+            out = _read_until(proc, r"started plant", 120.0)
+            pids = _pids(out)
+            _wait_log(tmp_path / "logs" / "controller.log", "first valid sample", proc)   # the loop runs
+            os.kill(pids["recorder"], signal.SIGKILL)
+            rest, _ = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    out += rest
+    assert proc.returncode == launcher.RECORDING_LOST_STATUS == 3, out
+    assert out.count("RECORDING STOPPED: recorder exited with status -9") == 1, out
+    end = re.search(r"run complete, but the recording stopped: .*\(t = ([0-9.]+) s\)", out)
+    assert end and float(end.group(1)) >= 3.99, out                  # flown to its end
+    assert not [n for n, pid in pids.items() if _alive(pid)], out
+
+
 @pytest.mark.parametrize("args, message", [
     (["--param", "actuator:delay_s:=2.0"],
      "bad parameter: actuator: delay_s = 2.0: expected a value in [0.0, 1.0] s"),
