@@ -6,6 +6,7 @@ decoder, CRCs validated) and with rosbags' AnyReader, message for message.
 
 import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -265,3 +266,31 @@ def test_finish_bag_stops_at_a_damaged_chunk(tmp_path, msgs):
     s = scan(p)
     assert "damaged record" in s.stopped_because
     assert len(s.messages) == sum(_count_in_chunk(full, c) for c in cis[:2])
+
+
+def test_finish_bag_on_a_full_disk_leaves_nothing_half_written(tmp_path, msgs, monkeypatch):
+    """The rewrite fails (ENOSPC): the temporary file goes, the recording is unchanged, one
+    line says so; a temporary file left by an interrupted run is named, with what to do."""
+    import errno
+
+    from dmpc_pitch.bag import repair
+
+    full = write(tmp_path / "full.mcap", msgs, chunk_bytes=8192)
+    path = tmp_path / "cut.mcap"
+    shutil.copy(full, path)
+    os.truncate(path, os.path.getsize(full) // 2)
+    before = path.read_bytes()
+
+    def full_disk(salvage, dest, name):
+        Path(dest).write_bytes(b"")                     # what a full disk leaves: an empty file
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(repair, "rewrite", full_disk)
+    with pytest.raises(BagError, match=r"cut\.mcap\.finishing: cannot write it \(No space left on "
+                                       r"device\); removed it, .*cut\.mcap is unchanged"):
+        finish(path)
+    assert not (tmp_path / "cut.mcap.finishing").exists() and path.read_bytes() == before
+    (tmp_path / "cut.mcap.finishing").write_bytes(b"")     # a run killed while it wrote
+    with pytest.raises(BagError, match=r"exists already \(left by an interrupted finish-bag\?\); "
+                                       r".* delete cut\.mcap\.finishing and run again"):
+        finish(path)

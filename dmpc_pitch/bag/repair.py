@@ -183,8 +183,16 @@ def finish(path: Path | str, output: Path | str | None = None, force: bool = Fal
         return result
     dest = Path(output) if output is not None else path.with_name(path.name + ".finishing")
     if dest.exists():
+        if output is None:
+            raise BagError(f"{dest}: exists already (left by an interrupted finish-bag?); {path} is "
+                           f"unchanged: delete {dest.name} and run again")
         raise BagError(f"{dest}: exists already, not overwriting")
-    rewrite(salvage, dest, path.name)
+    try:
+        rewrite(salvage, dest, path.name)
+    except (OSError, BagError) as exc:            # e.g. the disk is full: nothing half-written stays
+        dest.unlink(missing_ok=True)
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise BagError(f"{dest}: cannot write it ({why}); removed it, {path} is unchanged") from None
     if output is None:
         os.replace(dest, path)
         dest = path
