@@ -254,18 +254,39 @@ def test_finish_bag_rejects_non_mcap(tmp_path):
         finish(p)
 
 
-def test_finish_bag_stops_at_a_damaged_chunk(tmp_path, msgs):
-    full = write(tmp_path / "full.mcap", msgs, chunk_bytes=8192, compression="none")
+@pytest.mark.parametrize("damage", ["flipped_bytes", "huge_length"])
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_finish_bag_skips_a_damaged_chunk_and_keeps_the_intact_ones_after_it(tmp_path, msgs, damage,
+                                                                             compression):
+    """Chunk 2 damaged (bytes flipped inside it, or its record length made huge), the file
+    cut at chunk 6: chunks 0, 1 and 3-5 are kept (the scan resynchronises on the next
+    intact chunk: opcode, a length that fits, a valid CRC), the skipped bytes are reported,
+    and the finished file has exactly their messages."""
+    full = write(tmp_path / "full.mcap", msgs, chunk_bytes=8192, compression=compression)
     with open(full, "rb") as f:
         cis = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
-    data = bytearray(full.read_bytes()[:cis[4].chunk_start_offset])
-    pos = cis[2].chunk_start_offset + cis[2].chunk_length - 20       # inside chunk 2's records
-    data[pos] ^= 0xFF
+    assert len(cis) >= 7
+    data = bytearray(full.read_bytes()[:cis[6].chunk_start_offset])
+    c2 = cis[2].chunk_start_offset
+    if damage == "flipped_bytes":
+        for k in range(10):
+            data[c2 + cis[2].chunk_length - 200 + 7 * k] ^= 0xFF
+    else:
+        data[c2 + 1:c2 + 9] = (2 ** 40).to_bytes(8, "little")
     p = tmp_path / "bad.mcap"
     p.write_bytes(bytes(data))
     s = scan(p)
-    assert "damaged record" in s.stopped_because
-    assert len(s.messages) == sum(_count_in_chunk(full, c) for c in cis[:2])
+    kept = [0, 1, 3, 4, 5]
+    assert len(s.messages) == sum(_count_in_chunk(full, cis[i]) for i in kept)
+    (start, end, why), = s.skipped
+    assert start == c2 and end == cis[3].chunk_start_offset
+    assert ("damaged record" if damage == "flipped_bytes" else "needs 1099511627776 bytes") in why
+    r = finish(p)
+    assert r["skipped_bytes"] == end - start and "skipped" in r
+    n = np.cumsum([0] + [_count_in_chunk(full, c) for c in cis[:6]])   # chunk i: msgs[n[i]:n[i+1]]
+    want = msgs[:n[2]] + msgs[n[3]:n[6]]
+    got = [(t, lg, pub, seq, raw) for t, lg, pub, seq, raw, _ in read_mcap(p)]
+    assert got == want
 
 
 def test_finish_bag_on_a_full_disk_leaves_nothing_half_written(tmp_path, msgs, monkeypatch):

@@ -4,7 +4,8 @@ A recorder that was killed (SIGKILL, power loss) leaves a file without summary a
 footer: the header, then complete chunks (each with its message indexes), and possibly
 a torn last record. This tool scans the data section leniently (record by record; the
 mcap library parses each record and checks each chunk's CRC), keeps every complete,
-intact chunk, stops at the first truncated or damaged record, and rewrites what it kept
+intact chunk, skips a damaged record to the next intact chunk (a damaged chunk in the
+middle costs that chunk only), stops at the end of the data, and rewrites what it kept
 through ``bag.writer`` into a complete file: schemas, channels (their QoS and type hash),
 every message with its log time, publish time and sequence, indexes, statistics and the
 ``rosbag2`` metadata record. A complete file is left alone.
@@ -40,6 +41,7 @@ class Salvage:
     good_bytes: int = 0                                # end of the last intact record
     file_bytes: int = 0
     stopped_because: str = ""
+    skipped: list = field(default_factory=list)        # (from byte, to byte, why) passed over
 
 
 def _records_in(body_parser, data: bytes):
@@ -49,9 +51,10 @@ def _records_in(body_parser, data: bytes):
 
 
 def scan(path: Path | str) -> Salvage:
-    """Every intact record up to the first truncated or damaged one (BagError if not MCAP)."""
-    from mcap.records import Channel, Chunk, Message, Metadata, Schema
-    from mcap.stream_reader import breakup_chunk
+    """Every intact record (BagError if not MCAP). A damaged record, or one whose length
+    runs past the end of the file, is skipped to the next chunk that is intact (its opcode,
+    a length that fits and a valid CRC); the scan stops where no such chunk follows."""
+    import mmap
 
     path = Path(path)
     try:
@@ -63,49 +66,95 @@ def scan(path: Path | str) -> Salvage:
         size = out.file_bytes = os.fstat(f.fileno()).st_size
         if f.read(8) != MCAP_MAGIC:
             raise BagError(f"{path}: not an MCAP file (no MCAP magic at the start)")
-        pos = 8
-        while True:
-            head = f.read(9)
-            if len(head) < 9:
-                out.stopped_because = "end of file inside a record header" if head else "end of file"
-                break
-            op, length = struct.unpack("<BQ", head)
-            if pos + 9 + length > size:
-                out.stopped_because = (f"record at byte {pos} (opcode 0x{op:02x}) needs {length} bytes, "
-                                       f"file ends after {size - pos - 9}")
-                break
-            body = f.read(length)
-            try:
-                if op == OP_CHUNK:
-                    chunk = _records_in(Chunk.read, body)
-                    for rec in breakup_chunk(chunk, validate_crc=True):
-                        _keep(out, rec, Schema, Channel, Message)
-                elif op == OP_SCHEMA:
-                    _keep(out, _records_in(Schema.read, body), Schema, Channel, Message)
-                elif op == OP_CHANNEL:
-                    _keep(out, _records_in(Channel.read, body), Schema, Channel, Message)
-                elif op == OP_MESSAGE:
-                    _keep(out, _records_in(lambda s, n=length: Message.read(s, n), body),
-                          Schema, Channel, Message)
-                elif op == OP_METADATA:
-                    md = _records_in(Metadata.read, body)
-                    out.metadata[md.name] = dict(md.metadata)
-            except Exception as exc:           # damaged record: keep what came before it
-                out.stopped_because = f"damaged record at byte {pos} (opcode 0x{op:02x}): {exc}"
-                break
-            pos += 9 + length
-            out.good_bytes = pos
-            if op == OP_FOOTER:
-                out.complete = f.read(8) == MCAP_MAGIC
-                out.stopped_because = "footer" if out.complete else "footer without end magic"
-                break
-            if op == OP_DATA_END:
-                continue
+        data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            _scan_records(data, size, out)
+        finally:
+            data.close()
     return out
 
 
-def _keep(out: Salvage, rec, Schema, Channel, Message) -> None:
-    if isinstance(rec, Schema):
+def _scan_records(data, size: int, out: Salvage) -> None:
+    pos = 8
+    while True:
+        head = data[pos:pos + 9]
+        if len(head) < 9:
+            out.stopped_because = "end of file inside a record header" if head else "end of file"
+            return
+        op, length = struct.unpack("<BQ", head)
+        problem = None
+        if pos + 9 + length > size:
+            problem = (f"record at byte {pos} (opcode 0x{op:02x}) needs {length} bytes, "
+                       f"file ends after {size - pos - 9}")
+        else:
+            try:
+                records = _records_of(op, data[pos + 9:pos + 9 + length], length)
+                _check_channels(out, records)
+            except Exception as exc:           # damaged record
+                problem = f"damaged record at byte {pos} (opcode 0x{op:02x}): {exc}"
+        if problem is not None:
+            nxt = _next_intact_chunk(data, pos + 1, size, out)
+            if nxt is None:
+                out.stopped_because = problem
+                return
+            out.skipped.append((pos, nxt[0], problem))
+            pos, op, length, records = nxt
+        for rec in records:
+            _keep(out, rec)
+        pos += 9 + length
+        out.good_bytes = pos
+        if op == OP_FOOTER:
+            out.complete = data[pos:pos + 8] == MCAP_MAGIC
+            out.stopped_because = "footer" if out.complete else "footer without end magic"
+            return
+
+
+def _records_of(op: int, body: bytes, length: int) -> list:
+    """The records of one record's body: a chunk's (CRC checked), or the record itself."""
+    from mcap.records import Channel, Chunk, Message, Metadata, Schema
+    from mcap.stream_reader import breakup_chunk
+
+    if op == OP_CHUNK:
+        return list(breakup_chunk(_records_in(Chunk.read, body), validate_crc=True))
+    reader = {OP_SCHEMA: Schema.read, OP_CHANNEL: Channel.read, OP_METADATA: Metadata.read,
+              OP_MESSAGE: lambda s, n=length: Message.read(s, n)}.get(op)
+    return [] if reader is None else [_records_in(reader, body)]
+
+
+def _check_channels(out: Salvage, records: list) -> None:
+    """Every message's channel is known (from before, or defined in the same records)."""
+    from mcap.records import Channel, Message
+
+    known = set(out.channels) | {r.id for r in records if isinstance(r, Channel)}
+    for r in records:
+        if isinstance(r, Message) and r.channel_id not in known:
+            raise ValueError(f"message on unknown channel {r.channel_id}")
+
+
+def _next_intact_chunk(data, start: int, size: int, out: Salvage):
+    """(pos, op, length, records) of the first intact chunk at or after ``start``, else None."""
+    p = start
+    while True:
+        p = data.find(b"\x06", p)
+        if p < 0 or p + 9 > size:
+            return None
+        length = int.from_bytes(data[p + 1:p + 9], "little")
+        if 40 <= length <= size - p - 9:       # a chunk record is at least 40 bytes long
+            try:
+                records = _records_of(OP_CHUNK, data[p + 9:p + 9 + length], length)
+                _check_channels(out, records)
+                return p, OP_CHUNK, length, records
+            except Exception:                  # noqa: BLE001, S112 - not a chunk: look further
+                pass
+        p += 1
+
+
+def _keep(out: Salvage, rec) -> None:
+    from mcap.records import Channel, Message, Metadata, Schema
+
+    if isinstance(rec, Metadata):
+        out.metadata[rec.name] = dict(rec.metadata)
+    elif isinstance(rec, Schema):
         out.schemas[rec.id] = rec
     elif isinstance(rec, Channel):
         out.channels[rec.id] = rec
@@ -144,7 +193,8 @@ def rewrite(salvage: Salvage, dest: Path, source_name: str = "") -> int:
         writer.set_custom_data("dmpc_pitch.finish_bag", json.dumps(dict(
             source=source_name, recovered_messages=len(salvage.messages),
             dropped_tail_bytes=salvage.file_bytes - salvage.good_bytes,
-            stopped_because=salvage.stopped_because)))
+            stopped_because=salvage.stopped_because,
+            skipped=[dict(from_byte=a, to_byte=b, why=w) for a, b, w in salvage.skipped])))
         writer.close()
     except BaseException:
         writer.abort()
@@ -178,7 +228,9 @@ def finish(path: Path | str, output: Path | str | None = None, force: bool = Fal
     salvage = scan(path)
     result = dict(path=str(path), complete=salvage.complete, messages=len(salvage.messages),
                   dropped_tail_bytes=salvage.file_bytes - salvage.good_bytes,
-                  stopped_because=salvage.stopped_because, written=None)
+                  stopped_because=salvage.stopped_because, written=None,
+                  skipped=[dict(from_byte=a, to_byte=b, why=w) for a, b, w in salvage.skipped],
+                  skipped_bytes=sum(b - a for a, b, _ in salvage.skipped))
     if salvage.complete and not force and output is None:
         return result
     dest = Path(output) if output is not None else path.with_name(path.name + ".finishing")
@@ -217,4 +269,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"{r['written']}: complete, {r['messages']} messages kept; {r['dropped_tail_bytes']} bytes "
           f"after the last intact record dropped ({r['stopped_because']})")
+    for sk in r["skipped"]:
+        print(f"  skipped bytes {sk['from_byte']}-{sk['to_byte']} ({sk['to_byte'] - sk['from_byte']} "
+              f"bytes) to the next intact chunk: {sk['why']}")
     return 0
