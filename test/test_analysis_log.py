@@ -113,6 +113,8 @@ def test_bad_inputs_are_one_line_errors(tmp_path):
         with pytest.raises(LogError) as e:
             read_log(tmp_path / name)
         assert text in str(e.value) and "\n" not in str(e.value), (name, str(e.value))
+        if name == "bad.mcap":
+            assert "finish-bag" in str(e.value) and "keeps the intact chunks" in str(e.value)
 
 
 def test_read_raw_orders_by_log_time_and_keeps_bytes():

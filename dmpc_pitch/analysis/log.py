@@ -280,17 +280,22 @@ def _chunks(path: Path, f, summary, wanted: set):
             stream, n = get_chunk_data_stream(chunk, validate_crc=True)
             raw = stream.read(n)
         except Exception as exc:
-            raise LogError(f"{path}: damaged chunk at byte {ci.chunk_start_offset}: {exc}") from None
+            raise LogError(f"{path}: damaged chunk at byte {ci.chunk_start_offset}: {exc} "
+                           f"({_finish_hint(path)})") from None
         buf = np.frombuffer(raw, dtype=np.uint8)
         idx = {cid: _message_index(f, ci.message_index_offsets[cid], path) for cid in cids}
         yield buf, idx
+
+
+def _finish_hint(path) -> str:
+    return f"'dmpc-pitch finish-bag {path} -o FIXED.mcap' keeps the intact chunks"
 
 
 def _checked_headers(buf, off, cid, path):
     try:
         return _headers(buf, off, cid)
     except LogError as exc:
-        raise LogError(f"{path}: {exc}") from None
+        raise LogError(f"{path}: {exc} ({_finish_hint(path)})") from None
 
 
 def _open(path: Path):
@@ -578,10 +583,10 @@ def _message_index(f, offset: int, path: Path) -> np.ndarray:
     f.seek(offset)
     head = f.read(9 + 6)
     if len(head) < 15 or head[0] != 0x07:
-        raise LogError(f"{path}: damaged message index at byte {offset}")
+        raise LogError(f"{path}: damaged message index at byte {offset} ({_finish_hint(path)})")
     length, nbytes = struct.unpack_from("<Q", head, 1)[0], struct.unpack_from("<I", head, 11)[0]
     if nbytes % 16 or nbytes + 6 > length:
-        raise LogError(f"{path}: damaged message index at byte {offset}")
+        raise LogError(f"{path}: damaged message index at byte {offset} ({_finish_hint(path)})")
     body = f.read(nbytes)
     if len(body) < nbytes:
         raise LogError(f"{path}: truncated (a message index ends past the end of the file)")
