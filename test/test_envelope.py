@@ -341,7 +341,8 @@ def test_envelope_verb_writes_the_report_from_its_own_numbers(tmp_path):
     data = json.loads((tmp_path / "figures" / "envelope.json").read_text())
     for name in ("profile", "time", "margins", "box", "air_data_lost"):
         assert (tmp_path / "figures" / f"envelope_{name}.png").stat().st_size > 1000
-    assert "`dmpc-pitch envelope --quick`" in md
+    assert "`dmpc-pitch envelope --quick` (6 runs of the nonlinear body" in md
+    assert main(["envelope", "--quick", "--docs"]) == 2            # a smoke run never writes docs/
     for key in ("dmpc/fixed", "dmpc/scheduled", "compensator/fixed", "compensator/scheduled"):
         r = data["runs"][f"{key}/nominal"]
         assert f"| {key} | {r['rms_mrad']:.2f} |" in md
