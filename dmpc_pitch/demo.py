@@ -51,6 +51,22 @@ def incomplete(path: Path) -> str:
     return "; ".join(lost)
 
 
+def _remove_earlier(rec_dir: Path, earlier: set[Path]) -> int:
+    """The demo keeps its latest run: earlier recordings in its own folder go (each a
+    rosbag2 directory in ``rec_dir``, or a bare file)."""
+    import shutil
+
+    gone = 0
+    for p in earlier:
+        target = p.parent if p.parent != rec_dir and p.parent.parent == rec_dir else p
+        if target.is_dir():
+            shutil.rmtree(target, ignore_errors=True)
+        else:
+            target.unlink(missing_ok=True)
+        gone += 1
+    return gone
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -79,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
             return 1
         print(f"[demo] {ctrl}: {rec} ({rec.stat().st_size / 1e6:.2f} MB, "
               f"{time.monotonic() - t0:.1f} s wall)", flush=True)
+        old = _remove_earlier(rec_dir, before)
+        if old:
+            print(f"[demo] removed {old} recording(s) of earlier demo runs from {rec_dir}", flush=True)
         missing = incomplete(rec)
         if missing:
             print(f"[demo] WARNING: the {ctrl} recording is incomplete ({missing}); the report below "

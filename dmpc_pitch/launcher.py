@@ -394,6 +394,7 @@ def run(args) -> int:
     except UsageError as exc:
         print(f"dmpc-pitch run: {exc}", file=sys.stderr)
         return 2
+    temp_logs = not args.log_dir            # a folder of our own: removed after a clean run
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="dmpc_pitch_run_"))
     progress = _Progress(p.duration_s, args.quiet, args.sim_time)
     group = ProcessGroup(log_dir, on_line=progress.on_line)
@@ -470,7 +471,11 @@ def run(args) -> int:
         status, why = RECORDING_LOST_STATUS, f"run complete, but the recording stopped: {recording_lost}"
     if "recorder" in group.procs:
         _report_recording(group.procs["recorder"])
-    print(f"[run] {why} (t = {progress.sim_t:g} s); logs in {log_dir}",
+    where = f"logs in {log_dir}"
+    if temp_logs and status == 0:
+        shutil.rmtree(log_dir, ignore_errors=True)
+        where = "node logs removed (--log-dir DIR keeps them)"
+    print(f"[run] {why} (t = {progress.sim_t:g} s); {where}",
           file=sys.stderr if status else sys.stdout, flush=True)
     return status
 

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from ros_helpers import ROOT, free_domain, ros_env
@@ -83,6 +84,20 @@ def test_run_to_the_end(tmp_path):
     assert "run complete (t = 2 s)" in out
     assert not [n for n, pid in pids.items() if _alive(pid)]
     assert "end of run at t = 2.000 s" in (tmp_path / "logs" / "plant.log").read_text()
+
+
+def test_a_clean_run_removes_its_temporary_log_folder(tmp_path):
+    """Without --log-dir the node logs go to a temporary folder of the run's own, removed
+    after a clean run (they piled up in /tmp), and the last line says so."""
+    with free_domain() as d:
+        p = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--duration", "1"],
+                           capture_output=True, text=True, env=ros_env(d, tmp_path), timeout=240,
+                           check=False)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    folder = re.search(r"logs in (\S*dmpc_pitch_run_\S+)", out).group(1)
+    assert "node logs removed (--log-dir DIR keeps them)" in out.splitlines()[-1]
+    assert not Path(folder).exists()
 
 
 def test_ctrl_c_stops_every_process(tmp_path):
