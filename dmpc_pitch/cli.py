@@ -52,7 +52,14 @@ def main(argv: list[str] | None = None) -> int:
     vparser = argparse.ArgumentParser(prog=f"dmpc-pitch {verb}", description=VERBS[verb][1])
     module.add_arguments(vparser)
     args = vparser.parse_args(argv[1:])
-    return int(module.run(args) or 0)
+    try:
+        return int(module.run(args) or 0)
+    except BrokenPipeError:             # `dmpc-pitch simulate ... | head`: the reader is gone
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())     # no second error when Python flushes at exit
+        return 141                                # as a shell reports a command ended by SIGPIPE
 
 
 if __name__ == "__main__":

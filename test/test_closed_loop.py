@@ -62,3 +62,18 @@ def test_physics_step_must_divide_ts():
 def test_physics_step_must_divide_the_delay():
     with pytest.raises(ParameterError, match="delay_s"):
         simulate(Scenario(timing=TimingParams(physics_rate_hz=500.0)), duration_s=0.1)
+
+
+def test_simulate_into_a_closed_pipe_ends_quietly():
+    """``dmpc-pitch simulate --csv /dev/stdout | head -1``: the reader goes away; the verb
+    ends with status 141 (as a shell reports SIGPIPE), no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "dmpc_pitch.cli", "simulate", "--duration", "20",
+                          "--csv", "/dev/stdout"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    first = p.stdout.readline()
+    p.stdout.close()                                   # what head does after its lines
+    err = p.stderr.read().decode()
+    assert p.wait(120) == 141 and first, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
