@@ -207,3 +207,13 @@ def test_source_rule_names_a_second_publisher_once_and_takes_a_hand_over():
     r = SourceRule("/fin/command")
     r.update(["/controller"])
     assert [lv for lv, _ in r.update(["/controller", "/controller2"])] == ["warn"]
+    # two at the first look (they appeared between two looks): both named, once
+    r = SourceRule("/fin/command")
+    (lv, text), = r.update(["/b", "/a"])
+    assert lv == "warn" and "2 publishers on /fin/command at once: /a, /b" in text and r.count == 1
+    assert r.update(["/a", "/b"]) == []
+    # the graph knows an endpoint (its GID) before its node's name: the source is the endpoint
+    r = SourceRule("/fin/command")
+    assert r.update([("g1", "/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_")]) == [] and r.source == "g1"
+    (lv, text), = r.update([("g2", "/intruder"), ("g1", "/controller")])
+    assert lv == "warn" and "/intruder, besides /controller" in text

@@ -74,6 +74,7 @@ class ActuatorNode(GraphNode):
             self.started = True
             self.act.reset(t)
             self.attribution.start(t)
+            self.check_sources()       # its source: the publisher it started on
         target = t + self.dt_ns
         if target <= self.act.t_ns:
             return

@@ -126,7 +126,7 @@ class GraphNode(DescribedNode):
         """Once a second: the publishers of every input topic, by node (the ROS graph)."""
         log = self.get_logger()
         for topic, rule in self.sources.items():
-            names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            names = [(bytes(i.endpoint_gid).hex(), f"{i.node_namespace.rstrip('/')}/{i.node_name}")
                      for i in self.get_publishers_info_by_topic(topic)]
             before = rule.count
             for level, text in rule.update(names):
