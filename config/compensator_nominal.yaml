@@ -15,6 +15,7 @@ plant:
     wait_fins_s: 10.0
     clock_every_step: false
     progress_s: 1.0
+    coast_s: 0.0
     ne: 2.8284271247461903
     l_m: 3.386
     m_kg: 260.0

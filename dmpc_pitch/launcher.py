@@ -42,6 +42,10 @@ RECORD_QUEUE_DEPTH = 2000       # --record: samples each loop publisher keeps (5
 RECORDER_READY_S = 30.0         # --record: longest wait for the recorder before the loop starts
 GATE_TIMEOUT_S = 30.0           # --record --sim-time: longest wait for the loop's publishers
 SIM_GATE = "/pitch/true"        # ... before the recorder subscribes this (the plant then starts)
+#: the plant's line at duration_s
+END_OF_RUN = "end of run at t = "
+#: real time: how long the plant flies on after its duration while the run stops the loop [s]
+COAST_S = 5.0
 PROGRESS = re.compile(r"progress t = ([0-9.]+) s\s+pitch = (-?[0-9.e+-]+) rad"
                       r".*?(?:\(([0-9.]+)x real time\))?$")
 CLEAN_STOP = (0, -signal.SIGINT, -signal.SIGTERM)
@@ -295,6 +299,8 @@ def plan(args) -> Plan:
         if node == "plant":
             if duration is not None:
                 cmd += ["-p", f"plant:duration_s:={float(duration)!r}"]
+                if not args.sim_time:     # flies on past the end until stop_all has stopped the controllers
+                    cmd += ["-p", f"plant:coast_s:={COAST_S!r}"]
             if args.record and args.sim_time:     # the recorder's gate (below), then t = 0
                 cmd += ["-p", "plant:wait_subscribers:=1",
                         "-p", f"plant:wait_timeout_s:={RECORDER_READY_S + GATE_TIMEOUT_S!r}"]
@@ -355,8 +361,12 @@ class _Progress:
         self.last_print = 0.0
         self.sim_t = 0.0
         self.lock = threading.Lock()
+        self.ended = threading.Event()         # real time: the plant said "end of run"
 
     def on_line(self, name: str, line: str) -> None:
+        if name == "plant" and not self.sim and END_OF_RUN in line:
+            self.ended.set()
+            return
         m = PROGRESS.search(line) if name == "plant" else None
         if m:
             with self.lock:
@@ -432,8 +442,8 @@ def run(args) -> int:
                 status, why = 130, "interrupted"
                 break
             done = group.exited()
-            if "plant" in done and done["plant"] == 0:
-                break
+            if ("plant" in done and done["plant"] == 0) or (progress.ended.is_set() and "plant" not in done):
+                break             # real time: the plant flies on (coast_s) while stop_all stops the loop
             if ("recorder" in done and recording_lost is None and not args.sim_time
                     and len(done) == 1):
                 recording_lost = _recording_lost(group.procs["recorder"], progress.sim_t)
@@ -447,7 +457,7 @@ def run(args) -> int:
             if time.monotonic() - start > timeout:
                 status, why = 1, f"the run did not finish within {timeout:g} s"
                 break
-            time.sleep(0.1)
+            progress.ended.wait(0.1)
         if status == 0 and args.sim_time:
             time.sleep(0.5)      # let the last samples reach the controller and the recorder
     finally:

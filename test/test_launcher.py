@@ -158,6 +158,10 @@ def test_a_recorder_that_dies_does_not_end_a_real_time_flight(tmp_path):
     end = re.search(r"run complete, but the recording stopped: .*\(t = ([0-9.]+) s\)", out)
     assert end and float(end.group(1)) >= 3.99, out                  # flown to its end
     assert not [n for n, pid in pids.items() if _alive(pid)], out
+    # at its end the plant flew on until the launcher had stopped the controller (a plant that
+    # stopped first tripped the controller's watchdog: an ERROR at the end of every flight)
+    plant = (tmp_path / "logs" / "plant.log").read_text()
+    assert "flying on until stopped" in plant and "not stopped within" not in plant, plant[-800:]
 
 
 @pytest.mark.parametrize("args, message", [

@@ -76,6 +76,9 @@ class PlantRunParams(Params):
                                   "CPU, docs/latency.md)")
     progress_s: float = spec(1.0, "s", "docs/parameters.md", "log a progress line every this much "
                              "clock time (0: never)", lo=0.0)
+    coast_s: float = spec(0.0, "s", "docs/parameters.md", "real time: after duration_s, fly on "
+                          "(the controllers keep their telemetry while whoever started the run stops "
+                          "them) for at most this long, then exit 0 (0: exit at once)", lo=0.0)
 
 
 @dataclass(frozen=True)

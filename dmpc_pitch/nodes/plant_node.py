@@ -11,7 +11,9 @@ at every physics step, and in sim-time the clock.
   the latest deflection received (the actuator sent delta_a(t_j) one step ahead). The
   flight (t_0, the first state) starts at the first tick after the first deflection
   arrived (``wait_fins_s``): before that the loop is not closed, and a controller that
-  ran on the states would command fins the body does not feel.
+  ran on the states would command fins the body does not feel. At ``duration_s`` it says
+  "end of run" and, with ``coast_s``, flies on until it is stopped: the controllers are
+  stopped first, with their telemetry still flowing.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class PlantNode(GraphNode):
         self.wall_start = None
         self.last_progress_wall = None
         self.warm_mono_ns = None
+        self.coast_end_ns: int | None = None    # real time: flying on after the end of run
         self.create_subscription_for_mode()
         self.get_logger().info(f"plant ({self.config[LoopParams].body}, CLalpha x{rocket.CLalpha_factor}, "
                                f"CLdelta x{rocket.CLdelta_factor}) at {self.timing.physics_rate_hz:g} Hz, "
@@ -177,7 +180,11 @@ class PlantNode(GraphNode):
                      if self.sim and wall > 0 else "")
             self.get_logger().info(f"progress t = {elapsed * 1e-9:.3f} s  pitch = {pitch:.6f} rad  "
                                    f"rate = {rate:.6f} rad/s{speed}")
-        if self.end_ns is not None and elapsed >= self.end_ns:
+        if self.coast_end_ns is not None:
+            if elapsed >= self.coast_end_ns:
+                self.get_logger().info(f"not stopped within {self.run_p.coast_s:g} s of the end: exiting")
+                self.leave()
+        elif self.end_ns is not None and elapsed >= self.end_ns:
             self.end_of_run(elapsed)
 
     def end_of_run(self, elapsed_ns: int) -> None:
@@ -189,7 +196,15 @@ class PlantNode(GraphNode):
                                                    / ((end - self.warm_mono_ns) * 1e-9))
         speed = f", {elapsed_ns * 1e-9 / wall:.2f}x real time" if self.sim and wall > 0 else ""
         self.get_logger().info(f"end of run at t = {elapsed_ns * 1e-9:.3f} s ({wall:.2f} s wall{speed})")
+        if not self.sim and self.run_p.coast_s > 0:
+            # a plant that stopped here would starve the controllers of telemetry before they are
+            # stopped: their watchdog would trip (a false ERROR at the end of every flight)
+            self.coast_end_ns = elapsed_ns + int(round(self.run_p.coast_s * 1e9))
+            self.get_logger().info(f"flying on until stopped (at most {self.run_p.coast_s:g} s)")
+            return
+        self.leave()
 
+    def leave(self) -> None:
         # every reader gets the last states before the plant goes (a slow observer on a busy
         # machine took more than 2 s to acknowledge a 1000 Hz stream); bounded for a dead one
         for pub in (self.pub_pitch, self.pub_rate):
