@@ -3,9 +3,10 @@
     dmpc-pitch simulate --controller compensator --CLalpha-factor 0.6 --plot out/sim.png
     dmpc-pitch simulate --config config/dmpc_tuned.yaml     # a params file, as dmpc-pitch run takes
 
-With ``--config`` (and ``--param NODE:NAME:=VALUE``) the run is the offline loop the node
-graph reproduces for those files (``config.build.scenario_from_configs``: the files'
-physics rate, 400 Hz by default); without, the paper's defaults at a 1 ms physics step.
+With ``--config`` or ``--param NODE:NAME:=VALUE`` (on ``<controller>_nominal.yaml`` when no
+``--config`` is given, as ``dmpc-pitch run``) the run is the offline loop the node graph
+reproduces for those files (``config.build.scenario_from_configs``: the files' physics
+rate, 400 Hz by default); without either, the paper's defaults at a 1 ms physics step.
 The factor, density and Tr options apply on top of either.
 """
 
@@ -29,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", action="append", default=[], metavar="FILE",
                         help="params file(s) as for dmpc-pitch run (a bare name is looked up in config/)")
     parser.add_argument("--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
-                        help="override one node's parameter (with --config)")
+                        help="override one node's parameter, as for dmpc-pitch run (on the --config "
+                             "files, else on <controller>_nominal.yaml)")
     parser.add_argument("--body", choices=("linear", "nonlinear"), default=None, help="default linear")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="run length [s] (default: the reference profile's, 50 s)")
@@ -50,13 +52,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The Scenario of the options (ParameterError / FileNotFoundError on bad input)."""
-    if args.config:
+    configs = list(args.config)
+    if args.param and not configs:          # as dmpc-pitch run: on the law's nominal params file
+        configs = [f"{args.controller or 'dmpc'}_nominal.yaml"]
+    if configs:
         from .config.build import scenario_from_configs
         from .config.kinds import CONTROLLER_NODE
         from .config.loading import choose_law, loop_configs, parse_param_option
         from .config.paths import resolve_config
 
-        files = [resolve_config(c) for c in args.config]
+        files = [resolve_config(c) for c in configs]
         law = choose_law(files, args.controller)
         overrides: dict = {}
         for text in args.param:
@@ -64,11 +69,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             overrides.setdefault(node, {})[name] = value
         sc = scenario_from_configs(loop_configs(files, law, overrides), CONTROLLER_NODE[law])
         if args.step is not None:
-            raise ParameterError("--step: with --config the reference is the files' "
-                                 "(reference: amplitude_rad)")
+            raise ParameterError("--step: with --config or --param the reference is the params "
+                                 "files' (--param reference:amplitude_rad:=X)")
     else:
-        if args.param:
-            raise ParameterError("--param: give it with --config (the node it belongs to)")
         sc = Scenario(reference=ReferenceParams(amplitude_rad=0.1 if args.step is None else args.step),
                       loop=LoopParams(controller=args.controller or "dmpc"))
     if args.body is not None:
@@ -106,9 +109,12 @@ def run(args: argparse.Namespace) -> int:
     step = metrics.step_metrics(r.t_s, r.pitch_rad, amplitude)
     fins = metrics.fin_metrics(r.t_s, r.command_rad, r.limit_rad)
     osc = metrics.oscillation_energy(r.t_s, r.rate_rad_s)
+    given = [*(f"--config {c}" for c in args.config), *(f"--param {t}" for t in args.param),
+             *([f"Tr = {args.Tr:g} s"] if args.Tr is not None else []),
+             *([f"rho = {args.rho:g} kg/m3"] if args.rho is not None else [])]
     print(f"{sc.loop.controller}, {sc.loop.body} body, CLalpha x{sc.rocket.CLalpha_factor:g}, "
           f"CLdelta x{sc.rocket.CLdelta_factor:g}, {r.t_s[-1]:g} s at {sc.timing.dt_s * 1e3:g} ms"
-          + (f" ({', '.join(args.config)})" if args.config else ""))
+          + (f" ({'; '.join(given)})" if given else ""))
     for k, v in {**step, **fins}.items():
         print(f"  {k:28s} {v:.6g}")
     label = f"rate energy > {metrics.OSCILLATION_CUTOFF_HZ:g} Hz"

@@ -77,3 +77,22 @@ def test_simulate_into_a_closed_pipe_ends_quietly():
     err = p.stderr.read().decode()
     assert p.wait(120) == 141 and first, err
     assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
+def test_simulate_param_without_config_is_on_the_nominal_file_and_the_header_says_it():
+    """``--param`` as ``dmpc-pitch run`` takes it: on the law's nominal params file when no
+    ``--config`` is given (it was refused), and the header names every option applied."""
+    from cli_helpers import run_cli
+
+    bare = run_cli("simulate", "--duration", "3", "--param", "controller:Tr_s:=3.0")
+    files = run_cli("simulate", "--duration", "3", "--config", "dmpc_nominal.yaml",
+                    "--param", "controller:Tr_s:=3.0")
+    nominal = run_cli("simulate", "--duration", "3", "--config", "dmpc_nominal.yaml")
+    assert bare.returncode == files.returncode == nominal.returncode == 0, bare.stderr + files.stderr
+    assert "(--param controller:Tr_s:=3.0)" in bare.stdout.splitlines()[0]
+    assert bare.stdout.splitlines()[1:] == files.stdout.splitlines()[1:]      # the same run
+    assert bare.stdout.splitlines()[1:] != nominal.stdout.splitlines()[1:]    # and Tr_s took effect
+    tr = run_cli("simulate", "--duration", "3", "--Tr", "3")
+    assert "(Tr = 3 s)" in tr.stdout.splitlines()[0]
+    step = run_cli("simulate", "--param", "controller:Tr_s:=3.0", "--step", "0.2")
+    assert step.returncode == 2 and "--param reference:amplitude_rad:=X" in step.stderr
