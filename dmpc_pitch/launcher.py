@@ -354,6 +354,14 @@ def ros_param_value(v) -> str:
     return str(v)
 
 
+def started_pids(line: str) -> dict[str, int]:
+    """node -> pid from a line of ``run``'s output: ``[run] started NODE (pid N)``, or with
+    ``--quiet`` every node in one ``[run] started A (pid N), B (pid M), ...`` line."""
+    if not line.startswith("[run] started "):
+        return {}
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) \(pid (\d+)\)", line)}
+
+
 class _Progress:
     def __init__(self, duration_s: float | None, quiet: bool, sim: bool):
         self.duration_s, self.quiet, self.sim = duration_s, quiet, sim
@@ -433,9 +441,13 @@ def run(args) -> int:
     try:
         for node in p.nodes:
             m = group.start(node, p.commands[node], p.env, p.placement if node in p.placed else None)
-            print(f"[run] started {node} (pid {m.popen.pid})", flush=True)
+            if not args.quiet:
+                print(f"[run] started {node} (pid {m.popen.pid})", flush=True)
             if node == "recorder":      # subscribed before any loop node publishes
                 _wait_ready(m, RECORDER_READY_S, lambda: bool(interrupted))
+        if args.quiet:                  # one line (the tools that watch the processes read it)
+            print("[run] started " + ", ".join(f"{n} (pid {m.popen.pid})" for n, m in group.procs.items()),
+                  flush=True)
         start = time.monotonic()
         while True:
             if interrupted:

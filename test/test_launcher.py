@@ -88,13 +88,19 @@ def test_run_to_the_end(tmp_path):
 
 def test_a_clean_run_removes_its_temporary_log_folder(tmp_path):
     """Without --log-dir the node logs go to a temporary folder of the run's own, removed
-    after a clean run (they piled up in /tmp), and the last line says so."""
+    after a clean run (they piled up in /tmp), and the last line says so. With --quiet the
+    processes started are one line (the tools that watch them read it)."""
     with free_domain() as d:
-        p = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--duration", "1"],
+        p = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--duration", "1", "--quiet"],
                            capture_output=True, text=True, env=ros_env(d, tmp_path), timeout=240,
                            check=False)
     out = p.stdout + p.stderr
     assert p.returncode == 0, out
+    started = [ln for ln in out.splitlines() if ln.startswith("[run] started")]
+    assert len(started) == 1 and len(out.splitlines()) == 3, out            # header, started, end
+    pids = launcher.started_pids(started[0])
+    assert set(pids) == {"plant", "actuator", "sensor", "controller", "reference"}, out
+    assert not [n for n, pid in pids.items() if _alive(pid)]
     folder = re.search(r"logs in (\S*dmpc_pitch_run_\S+)", out).group(1)
     assert "node logs removed (--log-dir DIR keeps them)" in out.splitlines()[-1]
     assert not Path(folder).exists()

@@ -33,6 +33,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..launcher import started_pids
 from ..timing.proc import cpu_s
 
 CACHE = Path("out/bench")
@@ -80,7 +81,6 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
     """One recorded graph run; messages, drops per topic, recorder CPU seconds.
     ``shallow``: the loop's queues at 100 samples (the launcher gives 2000 with --record)."""
     import os
-    import re
     import subprocess
     import threading
 
@@ -104,9 +104,8 @@ def graph_run(mode: str, duration_s: float, work: Path, shallow: bool = False) -
     while proc.poll() is None:
         time.sleep(0.2)
         if pid is None:
-            m = next((re.search(r"started recorder \(pid (\d+)\)", x) for x in list(lines)
-                      if "started recorder" in x), None)
-            pid = int(m.group(1)) if m else None
+            pid = next((started_pids(x)["recorder"] for x in list(lines)
+                        if "recorder" in started_pids(x)), None)
         if pid is not None:
             c = cpu_s(pid)
             if c is not None:

@@ -25,7 +25,6 @@ import argparse
 import json
 import math
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -34,6 +33,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..launcher import started_pids
 from ..timing.proc import cpu_s
 
 AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, published_p99_ms=1.0, missed=0, cpu_pct=4.0)
@@ -141,9 +141,7 @@ def run_graph(args_list: list[str], log_dir: Path, timeout_s: float) -> tuple[in
     deadline = time.monotonic() + timeout_s
     for line in proc.stdout:
         out.append(line)
-        m = re.search(r"started (\w+) \(pid (\d+)\)", line)
-        if m:
-            sampler.pids[m.group(1)] = int(m.group(2))
+        sampler.pids.update(started_pids(line))
         if time.monotonic() > deadline:
             proc.terminate()
     rc = proc.wait()

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import socket
 import subprocess
 import sys
@@ -28,6 +27,7 @@ import threading
 import time
 from pathlib import Path
 
+from ..launcher import started_pids
 from ..timing.proc import cpu_s
 
 WARMUP_S = 3.0
@@ -74,9 +74,7 @@ def one_run(case: str, duration_s: float, work: Path) -> dict:
     def pump():
         for ln in proc.stdout:
             lines.append(ln)
-            m = re.search(r"started (\w+) \(pid (\d+)\)", ln)
-            if m:
-                pids[m.group(1)] = int(m.group(2))
+            pids.update(started_pids(ln))
     reader = threading.Thread(target=pump, daemon=True)
     reader.start()
     clients, threads = [], []
