@@ -329,7 +329,9 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
             ("compensator", "zeta_f", 0.9, False, r"read-only"),
             ("controller", "Tr_s", 1.0e-300, False, r"Tr_s = 1e-300: expected at least the sampling "
                                                      r"time Ts = 0\.01 s"),                # the floor
+            ("controller", "Tr_s", 2**60 + 1, False, r"[Ww]rong parameter type"),  # no double is it
             ("compensator", "Kp", -2.0, True, r""),
+            ("controller", "Tr_s", 3, True, r""),           # an integer, as people type it: 3.0
             ("controller", "Tr_s", 2.0, True, r""),
         ]
         for target, name, value, ok, reason in cases:

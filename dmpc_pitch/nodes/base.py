@@ -75,6 +75,7 @@ class DescribedNode(Node):
         ros_params.declare(self, kind, self.config)
         self.finished = False
         self.exit_code = 0
+        self.add_pre_set_parameters_callback(ros_params.integers_as_doubles(kind))
         self.add_on_set_parameters_callback(
             ros_params.runtime_callback(kind, lambda: self.config, self._apply_runtime))
 

@@ -100,6 +100,33 @@ def _value(p: Parameter):
     return v
 
 
+def integers_as_doubles(kind: str) -> Callable[[list[Parameter]], list[Parameter]]:
+    """A pre-set-parameters callback: an integer given for a double parameter (``ros2 param
+    set /controller Tr_s 3``: what people type) is that double where it is exact; rclpy
+    would refuse it as the wrong type. A list of integers for a list of numbers likewise."""
+    table = entries(kind)
+
+    def exact(v) -> bool:
+        return isinstance(v, int) and float(v) == v       # Python compares int and float exactly
+
+    def callback(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for p in params:
+            e = table.get(p.name)
+            if e is not None:
+                t = ros_type(e)
+                if (t == ParameterType.PARAMETER_DOUBLE and p.type_ == Parameter.Type.INTEGER
+                        and exact(p.value)):
+                    p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+                elif (t == ParameterType.PARAMETER_DOUBLE_ARRAY and p.type_ == Parameter.Type.INTEGER_ARRAY
+                      and all(exact(int(v)) for v in p.value)):
+                    p = Parameter(p.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in p.value])
+            out.append(p)
+        return out
+
+    return callback
+
+
 def runtime_callback(kind: str, get_cfg: Callable[[], NodeConfig],
                      apply: Callable[[NodeConfig, dict], None]):
     """An on-set-parameters callback: validation, then ``apply(new_cfg, changes)``.
