@@ -337,4 +337,12 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
     assert "Traceback" not in err
     assert "interrupted" in rest
     assert (tmp_path / "dmpc_tuned.yaml").exists()
-    assert "interrupted (Ctrl-C)" in (tmp_path / "tuning.md").read_text()
+    report = (tmp_path / "tuning.md").read_text()
+    assert "interrupted (Ctrl-C)" in report
+    # interrupted in round 1, before any verification: the figures are the search set's and
+    # say so (they were labelled as the whole uncertainty set's), and no "0 round(s)"
+    head = (tmp_path / "dmpc_tuned.yaml").read_text()
+    assert "runs of the search set only (interrupted before it was verified" in head, head[:600]
+    assert "runs of the uncertainty set:" not in head
+    assert "dmpc, tuned (search set only: not verified, interrupted)" in report
+    assert "evaluated before the interrupt, in round 1" in report and "0 round(s)" not in report

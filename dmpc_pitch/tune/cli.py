@@ -277,7 +277,10 @@ def _write(args, files, results, unc, req, sp, out, report_path, pool, wall_s, s
         s = e.summary
         head = [f"{k} tuned by `{command.strip()}` (docs/tuning.md).",
                 ("Meets the requirements" if ok else "DOES NOT meet the requirements (best found)") +
-                f" over {s.runs} runs of the uncertainty set: {s.settled} settled, worst 2 % settling "
+                (f" over {s.runs} runs of the uncertainty set:" if e.stage == "verify" else
+                 f" over the {s.runs} runs of the search set only (interrupted before it was verified on "
+                 f"the whole uncertainty set):") +
+                f" {s.settled} settled, worst 2 % settling "
                 f"{_num(s.worst_settling_s)} s, overshoot {_num(s.worst_overshoot_pct)} %, min gain "
                 f"margin {_num(s.min_gain_margin)}, phase {_num(s.min_phase_margin_deg)} deg, delay "
                 f"{_num(s.min_delay_margin_s)} s.",

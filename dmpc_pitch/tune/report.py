@@ -299,7 +299,8 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
         L.append(_row(f"{k}, files' design", r["paper"]))
         h = r["history"]
         if h is not None and h.chosen is not None:
-            L.append(_row(f"{k}, tuned", h.chosen))
+            L.append(_row(f"{k}, tuned" if h.chosen.stage == "verify" else
+                          f"{k}, tuned (search set only: not verified, interrupted)", h.chosen))
     L.append("")
     for k, r in results.items():
         h = r["history"]
@@ -311,8 +312,10 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
         verdict = ("meets every requirement over the whole set" if e.feasible and e.stage == "verify"
                    else "does NOT meet the requirements (the best found); not met: "
                    + ", ".join(f"{a}" for a, v in e.violations.items() if isinstance(v, float) and v > 0))
+        rounds = (f"before the interrupt, in round {max(ev.round for ev in h.evaluations)}"
+                  if h.interrupted and h.evaluations else f"in {h.rounds_done} round(s)")
         L.append(f"- {k}, tuned: {_params_text(k, e.params)}: {verdict}. {len(h.evaluations)} designs "
-                 f"evaluated in {h.rounds_done} round(s), {h.wall_s:.0f} s.")
+                 f"evaluated {rounds}, {h.wall_s:.0f} s.")
     L += ["", "![pitch at the corners](figures/tuning_responses.png)", "",
           "## Speed against robustness", "",
           "Every design the search evaluated whose runs all settled on the search set: worst-case "
