@@ -324,12 +324,12 @@ def plan(args) -> Plan:
                                      "-p", f"wait_publishers:={ros_param_value(waited)}",
                                      "-p", f"gate_timeout_s:={GATE_TIMEOUT_S!r}"]
         nodes = ["recorder"] + nodes
-    if args.live is not None:           # last: it subscribes only what a client asks for
+    if args.live is not None:           # first: serving before the loop starts (a client can connect)
         commands["live"] = executable("live") + [
             "--ros-args", "-p", f"port:={args.live}",
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
             [x for r in args.remap for x in ("-r", r)]
-        nodes = nodes + ["live"]
+        nodes = ["live"] + nodes
     try:
         placement = Placement(getattr(args, "rt_priority", None),
                               parse_cpus(args.cpus) if getattr(args, "cpus", None) else None)
@@ -391,14 +391,23 @@ class _Progress:
             print(f"[{name}] {line}", flush=True)
 
 
-def _wait_ready(m: Managed, timeout_s: float, stop) -> None:
-    """Until the recorder says it has subscribed (its 'recording ... to FILE' line), has
-    exited (the run loop reports it), ``stop()`` or ``timeout_s``."""
+def _recorder_ready(ln: str) -> bool:
+    return ln.startswith("[INFO]") and "recording " in ln and " to " in ln
+
+
+LIVE_READY = re.compile(r"serving \d+ of \d+ topics on (ws://\S+) .*ready")
+
+
+def _wait_ready(m: Managed, timeout_s: float, stop, ready=_recorder_ready) -> str | None:
+    """Until a line of ``m`` is ``ready`` (the recorder: its 'recording ... to FILE' line),
+    ``m`` has exited (the run loop reports it), ``stop()`` or ``timeout_s``; the line."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and m.popen.poll() is None and not stop():
-        if any(ln.startswith("[INFO]") and "recording " in ln and " to " in ln for ln in list(m.lines)):
-            return
+        line = next((ln for ln in list(m.lines) if ready(ln)), None)
+        if line is not None:
+            return line
         time.sleep(0.05)
+    return None
 
 
 #: ``run``'s exit status when the loop flew to its end in real time but its recorder ended
@@ -445,6 +454,11 @@ def run(args) -> int:
                 print(f"[run] started {node} (pid {m.popen.pid})", flush=True)
             if node == "recorder":      # subscribed before any loop node publishes
                 _wait_ready(m, RECORDER_READY_S, lambda: bool(interrupted))
+            if node == "live":          # serving before the loop starts: a client sees the start
+                line = _wait_ready(m, RECORDER_READY_S, lambda: bool(interrupted), LIVE_READY.search)
+                if line is not None and not args.quiet:
+                    print(f"[run] live view on {LIVE_READY.search(line).group(1)} (Foxglove: open "
+                          "connection, Foxglove WebSocket); the loop starts now", flush=True)
         if args.quiet:                  # one line (the tools that watch the processes read it)
             print("[run] started " + ", ".join(f"{n} (pid {m.popen.pid})" for n, m in group.procs.items()),
                   flush=True)

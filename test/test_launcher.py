@@ -72,15 +72,20 @@ def _read_until(proc, pattern: str, timeout: float) -> str:
 
 
 def test_run_to_the_end(tmp_path):
+    """With the live view: it serves before the loop starts (its URL printed first)."""
     with free_domain() as d:
         p = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--controller", "compensator",
-                            "--duration", "2", "--log-dir", str(tmp_path / "logs")],
+                            "--duration", "2", "--log-dir", str(tmp_path / "logs"), "--live", "0"],
                            capture_output=True, text=True, env=ros_env(d, tmp_path), timeout=240,
                            check=False)
     out = p.stdout + p.stderr
     assert p.returncode == 0, out
     pids = _pids(out)
-    assert set(pids) == {"plant", "actuator", "sensor", "compensator", "reference"}
+    assert set(pids) == {"live", "plant", "actuator", "sensor", "compensator", "reference"}
+    lines = out.splitlines()
+    live = re.compile(r"\[run\] live view on ws://127\.0\.0\.1:\d+ ")
+    url = next(i for i, ln in enumerate(lines) if live.match(ln))
+    assert url < next(i for i, ln in enumerate(lines) if ln.startswith("[run] started actuator")), out
     assert "run complete (t = 2 s)" in out
     assert not [n for n, pid in pids.items() if _alive(pid)]
     assert "end of run at t = 2.000 s" in (tmp_path / "logs" / "plant.log").read_text()
