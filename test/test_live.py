@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -162,7 +163,11 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
     assert diag.status and diag.status[0].name.startswith("controller")
     assert client.decoder("/pitch/true")(got["/pitch/true"][-1][1]).data > 0.05
     procs.stop("live")
-    assert "served" in procs.wait_line("live", r"served \d+ messages")
+    line = procs.wait_line("live", r"served \d+ messages")
+    served = dict(re.findall(r"(/[\w/]+) (\d+)", line.split("; published before")[0]))
+    assert int(served["/imu"]) >= len(got["/imu"])            # a client gets at most what was served
+    assert "published before its reader matched: " in line
+    assert "not received (sequence gaps of the best-effort readers): " in line
 
 
 @pytest.mark.ros

@@ -112,6 +112,9 @@ class LiveNode(DescribedNode):
         self.channels: dict[str, object] = {}      # topic -> foxglove Channel
         self.subs: dict[str, object] = {}          # topic -> raw subscription (while subscribed)
         self.counts: dict[str, int] = {}           # topic -> messages served
+        self.gaps: dict[str, int] = {}             # topic -> lost before this node took them
+        self.before: dict[str, int] = {}           # topic -> published before its reader matched
+        self._last_seq: dict[str, int] = {}        # topic -> last publication sequence number
         self.clock_sub = None
         self.sim_now_ns = 0
         self.native_errors = 0
@@ -225,6 +228,19 @@ class LiveNode(DescribedNode):
             self.native_errors += 1
             time.sleep(timeout_s)
 
+    def _count_gap(self, topic: str, seq: int | None) -> None:
+        """Messages the best-effort reader never got (a reader queue that overflowed while the
+        niced node was late, or lost in transport) and those published before it matched,
+        from the publisher's sequence numbers (exact with one publisher per topic, the loop's)."""
+        if not seq or seq <= 0:
+            return
+        last = self._last_seq.get(topic)
+        if last is None:
+            self.before[topic] = self.before.get(topic, 0) + seq - 1
+        elif seq > last + 1:
+            self.gaps[topic] = self.gaps.get(topic, 0) + seq - last - 1
+        self._last_seq[topic] = seq
+
     def drain(self) -> int:
         """Take every queued message and log it on its channel, in receive order."""
         got = []
@@ -237,6 +253,7 @@ class LiveNode(DescribedNode):
                         taken = take(mt, True)
                         if taken is None:
                             break
+                        self._count_gap(topic, taken[1].get("publication_sequence_number"))
                         got.append((taken[1].get("received_timestamp") or time.time_ns(), topic, taken[0]))
             except NATIVE_ERRORS:
                 self.native_errors += 1
@@ -276,7 +293,11 @@ class LiveNode(DescribedNode):
             self.server.stop()
             self.params.close()
         served = ", ".join(f"{t} {n}" for t, n in self.counts.items() if n)
+        lost = ", ".join(f"{t} {n}" for t, n in self.gaps.items() if n and t != self.clock_topic)
+        early = ", ".join(f"{t} {n}" for t, n in self.before.items() if n and t != self.clock_topic)
         self.get_logger().info(f"served {sum(self.counts.values())} messages ({served or 'none'}); "
+                               f"published before its reader matched: {early or 'none'}; "
+                               f"not received (sequence gaps of the best-effort readers): {lost or 'none'}; "
                                f"native call failures {self.native_errors}")
         return 0
 
