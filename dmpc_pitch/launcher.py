@@ -18,6 +18,7 @@ way. Exit status: 0 run complete, 1 a node failed or the run timed out, 2 bad ar
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import shutil
@@ -211,6 +212,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpus", default=None, metavar="LIST",
                         help="pin the loop's nodes to these CPUs (e.g. 1, 0,1, 0-1)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines, no node warnings")
+    parser.add_argument("--shared-domain", action="store_true",
+                        help="run even where the loop's nodes see a second publisher on their inputs "
+                             "at the start (by default that stops the run: another loop on this ROS "
+                             "domain; docs/security.md)")
 
 
 @dataclass
@@ -362,16 +367,30 @@ def started_pids(line: str) -> dict[str, int]:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) \(pid (\d+)\)", line)}
 
 
+#: a loop node's line on a second publisher of one of its inputs (nodes/sources.py)
+SECOND_SOURCE = re.compile(r"a second publisher on \S+: \S+, besides \S+"
+                           r"|\d+ publishers on \S+ at once: [^;]+")
+#: how long after the last node started a second publisher stops the run (``--shared-domain``)
+SHARED_CHECK_S = 5.0
+
+
 class _Progress:
-    def __init__(self, duration_s: float | None, quiet: bool, sim: bool):
+    def __init__(self, duration_s: float | None, quiet: bool, sim: bool, shared_domain: bool = False):
         self.duration_s, self.quiet, self.sim = duration_s, quiet, sim
         self.t0 = time.monotonic()
         self.last_print = 0.0
         self.sim_t = 0.0
         self.lock = threading.Lock()
         self.ended = threading.Event()         # real time: the plant said "end of run"
+        self.shared_domain = shared_domain
+        self.check_until = math.inf            # the start: SHARED_CHECK_S after the last node started
+        self.second_source: str | None = None  # what a node saw there
 
     def on_line(self, name: str, line: str) -> None:
+        if not self.shared_domain and self.second_source is None and time.monotonic() < self.check_until:
+            m = SECOND_SOURCE.search(line)
+            if m:
+                self.second_source = f"{name}: {m.group(0)}"
         if name == "plant" and not self.sim and END_OF_RUN in line:
             self.ended.set()
             return
@@ -423,7 +442,7 @@ def run(args) -> int:
         return 2
     temp_logs = not args.log_dir            # a folder of our own: removed after a clean run
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="dmpc_pitch_run_"))
-    progress = _Progress(p.duration_s, args.quiet, args.sim_time)
+    progress = _Progress(p.duration_s, args.quiet, args.sim_time, getattr(args, "shared_domain", False))
     group = ProcessGroup(log_dir, on_line=progress.on_line)
     timeout = args.timeout
     if timeout is None:
@@ -463,9 +482,16 @@ def run(args) -> int:
             print("[run] started " + ", ".join(f"{n} (pid {m.popen.pid})" for n, m in group.procs.items()),
                   flush=True)
         start = time.monotonic()
+        progress.check_until = start + SHARED_CHECK_S
         while True:
             if interrupted:
                 status, why = 130, "interrupted"
+                break
+            if progress.second_source is not None:
+                status, why = 1, (f"stopped at the start: another loop on ROS domain "
+                                  f"{p.env.get('ROS_DOMAIN_ID', '0')}? {progress.second_source} "
+                                  "(or the nodes of a killed run, not yet gone from the graph); "
+                                  "--shared-domain runs anyway")
                 break
             done = group.exited()
             if ("plant" in done and done["plant"] == 0) or (progress.ended.is_set() and "plant" not in done):

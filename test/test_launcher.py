@@ -175,6 +175,36 @@ def test_a_recorder_that_dies_does_not_end_a_real_time_flight(tmp_path):
     assert "flying on until stopped" in plant and "not stopped within" not in plant, plant[-800:]
 
 
+def test_a_second_loop_on_the_domain_is_stopped_at_its_start_and_the_first_flies_on(tmp_path):
+    """Two runs on one ROS domain: the second's nodes see the first's publishers on their
+    inputs at its start, and the second run stops with one line naming the domain; the first
+    (past its own start) flies on, warned. Real time: the first loop must be flying while the
+    second starts."""
+    with free_domain() as d:
+        first = _start(["--real-time", "--duration", "60"], tmp_path, d)
+        second = None
+        try:
+            _read_until(first, r"started plant", 120.0)
+            _wait_log(tmp_path / "logs" / "plant.log", "progress t = 5.000 s", first)   # past its start
+            second = subprocess.Popen([sys.executable, "-m", "dmpc_pitch.launcher", "--real-time",
+                                       "--duration", "30", "--log-dir", str(tmp_path / "logs2")],
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                      env=ros_env(d, tmp_path), start_new_session=True)
+            out2, _ = second.communicate(timeout=120)
+            assert first.poll() is None, "the first run ended"
+            first.send_signal(signal.SIGINT)
+            out1, _ = first.communicate(timeout=60)
+        finally:
+            for p in (first, second):
+                if p is not None and p.poll() is None:
+                    os.killpg(p.pid, signal.SIGKILL)
+    assert second.returncode == 1, out2
+    assert re.search(rf"stopped at the start: another loop on ROS domain {d}\? \w+: (a second publisher on "
+                     r"|\d+ publishers on .* at once)", out2), out2
+    assert not [n for n, pid in _pids(out2).items() if _alive(pid)], out2
+    assert first.returncode == 130, out1                 # stopped by us, not by the second run
+
+
 @pytest.mark.parametrize("args, message", [
     (["--param", "actuator:delay_s:=2.0"],
      "bad parameter: actuator: delay_s = 2.0: expected a value in [0.0, 1.0] s"),
