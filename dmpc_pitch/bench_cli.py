@@ -26,6 +26,8 @@ SUITES = {
     "tune": ("dmpc_pitch.bench.tune_bench", "tuning Monte Carlo: in process against 2 Dask workers"),
     "startup": ("dmpc_pitch.bench.startup_bench",
                 "node processes' start-up: imports with and without bytecode, against scipy.signal"),
+    "flood": ("dmpc_pitch.bench.flood_bench",
+              "the controller alone under valid Imu at 100, 1300 and 3000 Hz and 1 MB samples"),
     "tuned": ("dmpc_pitch.bench.tuned_graph_bench",
               "the tuned designs through the node graph (sim and real time) against the batch"),
 }
