@@ -212,6 +212,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpus", default=None, metavar="LIST",
                         help="pin the loop's nodes to these CPUs (e.g. 1, 0,1, 0-1)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines, no node warnings")
+    parser.add_argument("--namespace", default=None, metavar="NS",
+                        help="the whole loop in ROS namespace NS: its nodes /NS/<node>, its topics "
+                             "/NS/<topic> (/clock and /diagnostics too); the recorder and the live "
+                             "view follow it (the recording keeps the loop's own topic names)")
     parser.add_argument("--shared-domain", action="store_true",
                         help="run even where the loop's nodes see a second publisher on their inputs "
                              "at the start (by default that stops the run: another loop on this ROS "
@@ -228,10 +232,47 @@ class Plan:
     files: list = field(default_factory=list)
     placement: Placement = field(default_factory=Placement)
     placed: tuple = ()               # the nodes ``placement`` applies to
+    temp_dir: Path | None = None     # --namespace: the params files made for the run (removed after)
 
 
 class UsageError(Exception):
     """Bad arguments or configuration: one line, exit 2."""
+
+
+def namespace_of(text: str | None) -> str:
+    """``--namespace`` as an absolute ROS namespace ('' for none); UsageError if it is not one."""
+    if not text:
+        return ""
+    ns = "/" + text.strip("/")
+    from rclpy.validate_namespace import validate_namespace  # rclpy's own rule, one line here
+
+    try:
+        validate_namespace(ns)
+    except Exception as exc:                  # rclpy's InvalidNamespaceException: a long message
+        raise UsageError(f"--namespace {text!r}: not a ROS namespace "
+                         f"({str(exc).splitlines()[0].strip()})") from None
+    return ns
+
+
+def _write_yaml(path: Path, sections: dict) -> Path:
+    import yaml
+
+    path.write_text(yaml.safe_dump({k: {"ros__parameters": v} for k, v in sections.items()},
+                                   sort_keys=False))
+    return path
+
+
+def namespaced_params_file(path, ns: str, out: Path) -> Path:
+    """A copy of a params file for nodes in namespace ``ns``: a section of a node by name
+    (``controller:``, ``/controller:``) becomes ``/ns/controller:``; wildcard sections
+    (``/**``, ``/**/x``) are kept. rcl and this package match a section against the node's
+    fully qualified name, so ``controller:`` names only the root namespace's controller."""
+    import yaml
+
+    doc = yaml.safe_load(Path(path).read_text()) or {}
+    moved = {(k if "*" in k else f"{ns}/{k.lstrip('/')}"): v for k, v in doc.items()}
+    out.write_text(yaml.safe_dump(moved, sort_keys=False))
+    return out
 
 
 def plan(args) -> Plan:
@@ -291,27 +332,38 @@ def plan(args) -> Plan:
     for r in args.remap:
         if ":=" not in r:
             raise UsageError(f"--remap {r!r}: expected FROM:=TO, e.g. imu:=/telemetry/imu")
+    ns = namespace_of(getattr(args, "namespace", None))
+    # the loop's nodes: their namespace (relative topic names follow it) and the two absolute
+    # topics; the recorder and the live view name the loop's topics absolutely: each remapped
+    loop_remaps = [f"__ns:={ns}", f"/clock:={ns}/clock", f"/diagnostics:={ns}/diagnostics"] if ns else []
+    tool_remaps = [f"{t}:={ns}{t}" for t in LOOP_TOPICS] if ns else []
     commands = {}
+    ns_dir = Path(tempfile.mkdtemp(prefix="dmpc_pitch_ns_")) if ns else None
+    node_files = [namespaced_params_file(f, ns, ns_dir / f"{i}_{Path(f).name}")
+                  for i, f in enumerate(files)] if ns else files
     for node in nodes:
         cmd = executable(node) + ["--ros-args"]
-        for f in files:
+        for f in node_files:
             cmd += ["--params-file", str(f)]
         cmd += ["-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"]
         for name, value in shared.items():
             cmd += ["-p", f"{name}:={ros_param_value(value)}"]
-        for name, value in overrides.get(node, {}).items():
-            cmd += ["-p", f"{node}:{name}:={ros_param_value(value)}"]
+        own = dict(overrides.get(node, {}))          # this node's own values, over its files'
         if node == "plant":
             if duration is not None:
-                cmd += ["-p", f"plant:duration_s:={float(duration)!r}"]
+                own["duration_s"] = float(duration)
                 if not args.sim_time:     # flies on past the end until stop_all has stopped the controllers
-                    cmd += ["-p", f"plant:coast_s:={COAST_S!r}"]
+                    own["coast_s"] = COAST_S
             if args.record and args.sim_time:     # the recorder's gate (below), then t = 0
-                cmd += ["-p", "plant:wait_subscribers:=1",
-                        "-p", f"plant:wait_timeout_s:={RECORDER_READY_S + GATE_TIMEOUT_S!r}"]
+                own.update(wait_subscribers=1, wait_timeout_s=RECORDER_READY_S + GATE_TIMEOUT_S)
         if args.stats_dir:
-            cmd += ["-p", f"{node}:stats_path:={Path(args.stats_dir).resolve() / (node + '.json')}"]
-        for r in args.remap:
+            own["stats_path"] = str(Path(args.stats_dir).resolve() / (node + ".json"))
+        if ns:      # '-p node:name:=' names a node of the root namespace (rcl takes no '/' there)
+            cmd += ["--params-file", str(_write_yaml(ns_dir / f"{node}.yaml", {f"{ns}/{node}": own}))]
+        else:
+            for name, value in own.items():
+                cmd += ["-p", f"{node}:{name}:={ros_param_value(value)}"]
+        for r in [*loop_remaps, *args.remap]:
             cmd += ["-r", r]
         commands[node] = cmd
     if args.record:
@@ -319,7 +371,7 @@ def plan(args) -> Plan:
         commands["recorder"] = executable("recorder") + [
             "--ros-args", "-p", f"output_dir:={Path(args.record).resolve()}",
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
-            [x for r in args.remap for x in ("-r", r)]
+            [x for r in [*tool_remaps, *args.remap] for x in ("-r", r)]
         if args.sim_time:
             # /pitch/true (the plant's start) is subscribed once every other publisher of the
             # loop has matched: nothing arrives late, the file is in time order
@@ -333,7 +385,7 @@ def plan(args) -> Plan:
         commands["live"] = executable("live") + [
             "--ros-args", "-p", f"port:={args.live}",
             "-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"] + \
-            [x for r in args.remap for x in ("-r", r)]
+            [x for r in [*tool_remaps, *args.remap] for x in ("-r", r)]
         nodes = ["live"] + nodes
     try:
         placement = Placement(getattr(args, "rt_priority", None),
@@ -347,7 +399,7 @@ def plan(args) -> Plan:
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files,
-                placement=placement, placed=tuple(loop_nodes(law)))
+                placement=placement, placed=tuple(loop_nodes(law)), temp_dir=ns_dir)
 
 
 def ros_param_value(v) -> str:
@@ -516,6 +568,8 @@ def run(args) -> int:
         group.stop_all()
         for s, h in old.items():
             signal.signal(s, h)
+        if p.temp_dir is not None:
+            shutil.rmtree(p.temp_dir, ignore_errors=True)
     bad = {n: m.popen.returncode for n, m in group.procs.items()
            if m.popen.returncode not in CLEAN_STOP and not why.startswith(n + " ")
            and not (n == "recorder" and recording_lost)}

@@ -205,6 +205,56 @@ def test_a_second_loop_on_the_domain_is_stopped_at_its_start_and_the_first_flies
     assert first.returncode == 130, out1                 # stopped by us, not by the second run
 
 
+def test_two_loops_share_a_domain_in_namespaces(tmp_path):
+    """--namespace: a loop in /v1, recorded, beside a loop in the root namespace on the same
+    ROS domain, at once: both complete, no node sees the other loop's publishers, the /v1
+    loop takes its --param (through the params files made for its namespace) and its
+    recording has the loop's own topic names (analysed as any)."""
+    from dmpc_pitch.analysis.log import read_log
+
+    with free_domain() as d:
+        a = _start(["--duration", "3", "--namespace", "v1", "--record", str(tmp_path / "rec"),
+                    "--param", "controller:Tr_s:=3.0"], tmp_path, d)
+        try:
+            b = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--duration", "3",
+                                "--log-dir", str(tmp_path / "logs_b")], capture_output=True, text=True,
+                               env=ros_env(d, tmp_path), timeout=240, check=False)
+            out_a, _ = a.communicate(timeout=240)
+        finally:
+            if a.poll() is None:
+                os.killpg(a.pid, signal.SIGKILL)
+    assert a.returncode == 0 and b.returncode == 0, out_a + b.stdout + b.stderr
+    logs = [*(tmp_path / "logs").glob("*.log"), *(tmp_path / "logs_b").glob("*.log")]
+    assert not [f.name for f in logs if "second publisher" in f.read_text() or " at once: " in f.read_text()]
+    ctl = (tmp_path / "logs" / "controller.log").read_text()
+    assert "[v1.controller]" in ctl and "Tr = 3 s" in ctl
+    log = read_log(next((tmp_path / "rec").glob("*.mcap")))
+    assert {"/imu", "/fin/command", "/pitch/true"} <= set(log.series), sorted(log.available)
+
+
+def test_plan_in_a_namespace_moves_params_sections_and_topics(tmp_path):
+    import argparse
+
+    import yaml
+
+    parser = argparse.ArgumentParser()
+    launcher.add_arguments(parser)
+    p = launcher.plan(parser.parse_args(["--namespace", "/v1/", "--duration", "2", "--record",
+                                         str(tmp_path / "rec"), "--param", "actuator:delay_s:=0.02"]))
+    try:
+        cmd = p.commands["actuator"]
+        assert "__ns:=/v1" in cmd and "/clock:=/v1/clock" in cmd and "/diagnostics:=/v1/diagnostics" in cmd
+        files = [cmd[i + 1] for i, x in enumerate(cmd) if x == "--params-file"]
+        sections = [yaml.safe_load(open(f)) for f in files]
+        assert "/**" in sections[0] and "/v1/actuator" in sections[0] and "actuator" not in sections[0]
+        assert sections[-1] == {"/v1/actuator": {"ros__parameters": {"delay_s": 0.02}}}
+        assert not [x for x in cmd if x.startswith("actuator:")]               # no root-namespace -p
+        rec = p.commands["recorder"]
+        assert "/imu:=/v1/imu" in rec and "__ns:=/v1" not in rec                 # its names: the loop's
+    finally:
+        launcher.shutil.rmtree(p.temp_dir)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--param", "actuator:delay_s:=2.0"],
      "bad parameter: actuator: delay_s = 2.0: expected a value in [0.0, 1.0] s"),
@@ -228,6 +278,7 @@ def test_a_second_loop_on_the_domain_is_stopped_at_its_start_and_the_first_flies
     (["--cpus", "4096"], "--cpus '4096': CPU 4096 is not available"),
     (["--cpus", "one"], "--cpus 'one': expected CPU numbers"),
     (["--rt-priority", "0"], "--rt-priority 0: expected 1-99 (SCHED_RR)"),
+    (["--namespace", "9x"], "--namespace '9x': not a ROS namespace"),
 ])
 def test_bad_arguments_fail_before_anything_starts(capsys, args, message):
     parser = __import__("argparse").ArgumentParser()
