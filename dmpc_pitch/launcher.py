@@ -422,8 +422,11 @@ def started_pids(line: str) -> dict[str, int]:
 #: a loop node's line on a second publisher of one of its inputs (nodes/sources.py)
 SECOND_SOURCE = re.compile(r"a second publisher on \S+: \S+, besides \S+"
                            r"|\d+ publishers on \S+ at once: [^;]+")
-#: how long after the last node started a second publisher stops the run (``--shared-domain``)
-SHARED_CHECK_S = 5.0
+#: how long after the plant (the last loop node started) is up a second publisher stops the
+#: run (``--shared-domain``): every node has looked at the graph at least twice by then
+SHARED_CHECK_S = 4.0
+#: the plant's line at the end of its start-up
+PLANT_READY = re.compile(r"\]: plant \(.*CLalpha x")
 
 
 class _Progress:
@@ -435,7 +438,7 @@ class _Progress:
         self.lock = threading.Lock()
         self.ended = threading.Event()         # real time: the plant said "end of run"
         self.shared_domain = shared_domain
-        self.check_until = math.inf            # the start: SHARED_CHECK_S after the last node started
+        self.check_until = math.inf            # the start: until SHARED_CHECK_S after the plant is up
         self.second_source: str | None = None  # what a node saw there
 
     def on_line(self, name: str, line: str) -> None:
@@ -443,6 +446,8 @@ class _Progress:
             m = SECOND_SOURCE.search(line)
             if m:
                 self.second_source = f"{name}: {m.group(0)}"
+            elif name == "plant" and self.check_until == math.inf and PLANT_READY.search(line):
+                self.check_until = time.monotonic() + SHARED_CHECK_S
         if name == "plant" and not self.sim and END_OF_RUN in line:
             self.ended.set()
             return
@@ -534,7 +539,6 @@ def run(args) -> int:
             print("[run] started " + ", ".join(f"{n} (pid {m.popen.pid})" for n, m in group.procs.items()),
                   flush=True)
         start = time.monotonic()
-        progress.check_until = start + SHARED_CHECK_S
         while True:
             if interrupted:
                 status, why = 130, "interrupted"

@@ -185,7 +185,7 @@ def test_a_second_loop_on_the_domain_is_stopped_at_its_start_and_the_first_flies
         second = None
         try:
             _read_until(first, r"started plant", 120.0)
-            _wait_log(tmp_path / "logs" / "plant.log", "progress t = 5.000 s", first)   # past its start
+            _wait_log(tmp_path / "logs" / "plant.log", "progress t = 6.", first)   # past its start
             second = subprocess.Popen([sys.executable, "-m", "dmpc_pitch.launcher", "--real-time",
                                        "--duration", "30", "--log-dir", str(tmp_path / "logs2")],
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
