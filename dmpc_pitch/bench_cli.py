@@ -26,6 +26,9 @@ SUITES = {
     "tune": ("dmpc_pitch.bench.tune_bench", "tuning Monte Carlo: in process against 2 Dask workers"),
     "startup": ("dmpc_pitch.bench.startup_bench",
                 "node processes' start-up: imports with and without bytecode, against scipy.signal"),
+    "controller": ("dmpc_pitch.bench.controller_bench",
+                   "the controller process alone against a minimal rclpy relay: CPU, in-node and "
+                   "end-to-end latency at 100, 250, 1000 Hz Imu, idle, loaded, real-time priority"),
     "flood": ("dmpc_pitch.bench.flood_bench",
               "the controller alone under valid Imu at 100, 1300 and 3000 Hz and 1 MB samples"),
     "tuned": ("dmpc_pitch.bench.tuned_graph_bench",

@@ -196,6 +196,8 @@ class PitchControlNode(GraphNode):
             self.command_rad = msg.data = u
             self.pub.publish(msg)
             if live and sup.last_reason is None:       # real time: stamp -> command out
+                out_ns = time.monotonic_ns()
+                self.stats.sample("arrival_to_command").record(out_ns - self.last_arrival_ns, out_ns)
                 late_ns = self.now_ns() - tel.stamp_ns
                 self.stats.sample("sample_to_command").record(late_ns)
                 if late_ns >= self.Ts_ns:            # the actuator gives it to a later tick
