@@ -45,6 +45,15 @@ DOMAINS = range(150, 230)
 LOCK_DIR = Path(tempfile.gettempdir()) / "dmpc_pitch_domains"
 
 
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, exited but not yet reaped, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def ensure_ament_prefix() -> None:
     """Make ament_index_python find this repo's install (``make install``) and the venv."""
     parts = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]

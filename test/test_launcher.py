@@ -12,23 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
-from ros_helpers import ROOT, free_domain, ros_env
+from ros_helpers import ROOT, alive, free_domain, ros_env
 
 from dmpc_pitch import launcher
 
 pytestmark = pytest.mark.ros
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:                                   # a zombie is not alive
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def _start(args, tmp_path, domain):
@@ -87,7 +75,7 @@ def test_run_to_the_end(tmp_path):
     url = next(i for i, ln in enumerate(lines) if live.match(ln))
     assert url < next(i for i, ln in enumerate(lines) if ln.startswith("[run] started actuator")), out
     assert "run complete (t = 2 s)" in out
-    assert not [n for n, pid in pids.items() if _alive(pid)]
+    assert not [n for n, pid in pids.items() if alive(pid)]
     assert "end of run at t = 2.000 s" in (tmp_path / "logs" / "plant.log").read_text()
 
 
@@ -105,7 +93,7 @@ def test_a_clean_run_removes_its_temporary_log_folder(tmp_path):
     assert len(started) == 1 and len(out.splitlines()) == 3, out            # header, started, end
     pids = launcher.started_pids(started[0])
     assert set(pids) == {"plant", "actuator", "sensor", "controller", "reference"}, out
-    assert not [n for n, pid in pids.items() if _alive(pid)]
+    assert not [n for n, pid in pids.items() if alive(pid)]
     folder = re.search(r"logs in (\S*dmpc_pitch_run_\S+)", out).group(1)
     assert "node logs removed (--log-dir DIR keeps them)" in out.splitlines()[-1]
     assert not Path(folder).exists()
@@ -127,7 +115,7 @@ def test_ctrl_c_stops_every_process(tmp_path):
     assert "interrupted" in out
     pids = _pids(out)
     assert len(pids) == 5
-    assert not [n for n, pid in pids.items() if _alive(pid)], out
+    assert not [n for n, pid in pids.items() if alive(pid)], out
 
 
 def test_a_node_that_dies_fails_the_run(tmp_path):
@@ -145,7 +133,7 @@ def test_a_node_that_dies_fails_the_run(tmp_path):
     out += rest
     assert proc.returncode == 1, out
     assert "sensor exited with status -9" in out
-    assert not [n for n, pid in pids.items() if _alive(pid)], out
+    assert not [n for n, pid in pids.items() if alive(pid)], out
 
 
 def test_a_recorder_that_dies_does_not_end_a_real_time_flight(tmp_path):
@@ -168,7 +156,7 @@ def test_a_recorder_that_dies_does_not_end_a_real_time_flight(tmp_path):
     assert out.count("RECORDING STOPPED: recorder exited with status -9") == 1, out
     end = re.search(r"run complete, but the recording stopped: .*\(t = ([0-9.]+) s\)", out)
     assert end and float(end.group(1)) >= 3.99, out                  # flown to its end
-    assert not [n for n, pid in pids.items() if _alive(pid)], out
+    assert not [n for n, pid in pids.items() if alive(pid)], out
     # at its end the plant flew on until the launcher had stopped the controller (a plant that
     # stopped first tripped the controller's watchdog: an ERROR at the end of every flight)
     plant = (tmp_path / "logs" / "plant.log").read_text()
@@ -201,7 +189,7 @@ def test_a_second_loop_on_the_domain_is_stopped_at_its_start_and_the_first_flies
     assert second.returncode == 1, out2
     assert re.search(rf"stopped at the start: another loop on ROS domain {d}\? \w+: (a second publisher on "
                      r"|\d+ publishers on .* at once)", out2), out2
-    assert not [n for n, pid in _pids(out2).items() if _alive(pid)], out2
+    assert not [n for n, pid in _pids(out2).items() if alive(pid)], out2
     assert first.returncode == 130, out1                 # stopped by us, not by the second run
 
 

@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from ros_helpers import free_domain, ros_env
+from ros_helpers import alive, free_domain, ros_env
 
 from dmpc_pitch import launcher
 from dmpc_pitch.bench.load import BusyLoad
@@ -19,14 +19,6 @@ from dmpc_pitch.timing.placement import POLICY, POLICY_NAME, Placement, Placemen
 #: (above all one of test_faults' real-time loops, unpinned at a higher priority) would take
 #: that CPU or be starved by it
 pytestmark = pytest.mark.serial
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 WRAPPERS = {"setpriv", "taskset", "chrt"}
@@ -84,7 +76,7 @@ def _run_placed(tmp_path, cpu: int) -> tuple[int, str, dict]:
             for line in proc.stdout:                     # each node is checked when it is started
                 out.append(line)
                 m = re.search(r"started (\w+) \(pid (\d+)\)", line)
-                if m and _alive(int(m.group(2))):
+                if m and alive(int(m.group(2))):
                     pid = int(m.group(2))
                     _wait_exec(pid)
                     try:
@@ -134,8 +126,8 @@ def test_the_starvation_rule_reads_the_launchers_report():
 def test_busy_load_starts_and_ends_its_processes():
     with BusyLoad(2, max_s=60) as load:
         pids = load.pids
-        assert len(pids) == 2 and all(_alive(p) for p in pids)
-    assert not any(_alive(p) for p in pids)
+        assert len(pids) == 2 and all(alive(p) for p in pids)
+    assert not any(alive(p) for p in pids)
 
 
 def test_the_load_wrapper_returns_the_commands_status_and_ends_the_load():
@@ -144,4 +136,4 @@ def test_the_load_wrapper_returns_the_commands_status_and_ends_the_load():
                        capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 3, r.stdout + r.stderr
     pids = [int(x) for x in re.search(r"pids ([\d, ]+)\)", r.stdout).group(1).split(", ")]
-    assert not any(_alive(p) for p in pids)
+    assert not any(alive(p) for p in pids)
