@@ -35,6 +35,7 @@ from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_node
 from .config.paths import executable
 from .config.schema import EXECUTORS, SAFETY
 from .config.topics import LOOP_TOPICS
+from .nodes.sources import SECOND_SOURCE_LINE
 from .timing.placement import Placement, PlacementError, parse_cpus
 from .timing.proc import ThreadStat
 from .timing.proc import threads as proc_threads
@@ -239,18 +240,19 @@ class UsageError(Exception):
     """Bad arguments or configuration: one line, exit 2."""
 
 
+#: a ROS namespace (rcl's rule): '/'-separated tokens of letters, digits and '_', none
+#: empty or starting with a digit
+NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+
+
 def namespace_of(text: str | None) -> str:
     """``--namespace`` as an absolute ROS namespace ('' for none); UsageError if it is not one."""
     if not text:
         return ""
     ns = "/" + text.strip("/")
-    from rclpy.validate_namespace import validate_namespace  # rclpy's own rule, one line here
-
-    try:
-        validate_namespace(ns)
-    except Exception as exc:                  # rclpy's InvalidNamespaceException: a long message
-        raise UsageError(f"--namespace {text!r}: not a ROS namespace "
-                         f"({str(exc).splitlines()[0].strip()})") from None
+    if not NAMESPACE.fullmatch(ns):
+        raise UsageError(f"--namespace {text!r}: not a ROS namespace (expected names of letters, digits "
+                         f"and '_' separated by '/', none starting with a digit)")
     return ns
 
 
@@ -419,9 +421,6 @@ def started_pids(line: str) -> dict[str, int]:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) \(pid (\d+)\)", line)}
 
 
-#: a loop node's line on a second publisher of one of its inputs (nodes/sources.py)
-SECOND_SOURCE = re.compile(r"a second publisher on \S+: \S+, besides \S+"
-                           r"|\d+ publishers on \S+ at once: [^;]+")
 #: how long after the plant (the last loop node started) is up a second publisher stops the
 #: run (``--shared-domain``): every node has looked at the graph at least twice by then
 SHARED_CHECK_S = 4.0
@@ -443,7 +442,7 @@ class _Progress:
 
     def on_line(self, name: str, line: str) -> None:
         if not self.shared_domain and self.second_source is None and time.monotonic() < self.check_until:
-            m = SECOND_SOURCE.search(line)
+            m = SECOND_SOURCE_LINE.search(line)
             if m:
                 self.second_source = f"{name}: {m.group(0)}"
             elif name == "plant" and self.check_until == math.inf and PLANT_READY.search(line):

@@ -217,3 +217,12 @@ def test_source_rule_names_a_second_publisher_once_and_takes_a_hand_over():
     assert r.update([("g1", "/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_")]) == [] and r.source == "g1"
     (lv, text), = r.update([("g2", "/intruder"), ("g1", "/controller")])
     assert lv == "warn" and "/intruder, besides /controller" in text
+    # every warning the rule gives is one dmpc-pitch run's start check reads (an unnamed one too)
+    from dmpc_pitch.nodes.sources import SECOND_SOURCE_LINE
+
+    r = SourceRule("/fin/command")
+    r.update([("g1", "/controller")])
+    (_, unnamed), = r.update([("g1", "/controller"), ("g3", "/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_")])
+    (_, at_once), = SourceRule("/imu").update(["/a", "/b"])
+    assert "does not name yet" in unnamed
+    assert all(SECOND_SOURCE_LINE.search(t) for t in (text, unnamed, at_once))

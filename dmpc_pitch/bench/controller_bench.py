@@ -42,7 +42,24 @@ from .load import BusyLoad, load_average
 RATES_HZ = (100.0, 250.0, 1000.0)
 
 
-def _stop(p: subprocess.Popen) -> None:
+def start_controller(stats: Path, log, env: dict, prefix: list[str] = ()) -> subprocess.Popen:
+    """The controller process on the nominal params file, real time, writing ``stats``."""
+    return subprocess.Popen([*prefix, *executable("controller"), "--ros-args", "--params-file",
+                             str(resolve_config("dmpc_nominal.yaml")), "-p", f"stats_path:={stats}"],
+                            stdout=log, stderr=subprocess.STDOUT, env=env)
+
+
+def wait_readers(pub, n: int, procs: list[subprocess.Popen], timeout_s: float = 90.0) -> None:
+    """Until ``pub`` has ``n`` matched readers; RuntimeError if a process ends or time runs out."""
+    deadline = time.monotonic() + timeout_s
+    while pub.get_subscription_count() < n:
+        if any(p.poll() is not None for p in procs) or time.monotonic() > deadline:
+            raise RuntimeError(f"{n} readers of {pub.topic_name} expected, {pub.get_subscription_count()} "
+                               f"matched (process status {[p.poll() for p in procs]})")
+        time.sleep(0.02)
+
+
+def stop(p: subprocess.Popen) -> None:
     if p.poll() is None:
         p.send_signal(signal.SIGINT)
     try:
@@ -69,9 +86,7 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
     tag = f"{int(rate_hz)}"
     stats, relay_stats = work / f"controller_{tag}.json", work / f"relay_{tag}.json"
     logs = [open(work / f"{n}_{tag}.log", "w") for n in ("controller", "relay")]  # noqa: SIM115
-    ctl = subprocess.Popen(prefix + executable("controller") + [
-        "--ros-args", "--params-file", str(resolve_config("dmpc_nominal.yaml")),
-        "-p", f"stats_path:={stats}"], stdout=logs[0], stderr=subprocess.STDOUT, env=env)
+    ctl = start_controller(stats, logs[0], env, prefix)
     relay = subprocess.Popen(prefix + [sys.executable, "-m", "dmpc_pitch.bench.relay_node", str(relay_stats)],
                              stdout=logs[1], stderr=subprocess.STDOUT, env=env)
     ctx = rclpy.Context()
@@ -97,12 +112,7 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
     try:
         pub = src.create_publisher(Imu, "imu", QoSProfile(depth=10))
         fins = src.create_publisher(Float64, "fin/deflection", QoSProfile(depth=10))
-        deadline = time.monotonic() + 90.0
-        while pub.get_subscription_count() < 2:        # the controller's and the relay's readers
-            if ctl.poll() is not None or relay.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the controller and the relay did not both subscribe /imu "
-                                   f"(status {ctl.poll()}, {relay.poll()})")
-            time.sleep(0.02)
+        wait_readers(pub, 2, [ctl, relay])             # the controller's and the relay's
         m = Imu()
         m.orientation.w = 1.0
         m.header.frame_id = "imu_link"
@@ -142,8 +152,8 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
         thread.join(5)
         executor.shutdown()
         ctx.try_shutdown()
-        _stop(ctl)
-        _stop(relay)
+        stop(ctl)
+        stop(relay)
         for lg in logs:
             lg.close()
     if not stats.exists() or not relay_stats.exists():

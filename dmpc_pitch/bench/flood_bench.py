@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-from ..config.paths import executable, resolve_config
 from ..timing.proc import cpu_s
+from .controller_bench import start_controller, stop, wait_readers
 
 #: (name, Imu rate [Hz], frame_id length [bytes])
 CASES = (("100 Hz", 100.0, 8), ("1300 Hz", 1300.0, 8), ("3000 Hz", 3000.0, 8),
@@ -36,21 +34,14 @@ def _case(rate_hz: float, frame_len: int, duration_s: float, work: Path, env: di
 
     stats = work / f"controller_{int(rate_hz)}_{frame_len}.json"
     log = open(work / f"controller_{int(rate_hz)}_{frame_len}.log", "w")  # noqa: SIM115 - the child's
-    ctl = subprocess.Popen(executable("controller") + ["--ros-args", "--params-file",
-                                                       str(resolve_config("dmpc_nominal.yaml")),
-                                                       "-p", f"stats_path:={stats}"],
-                           stdout=log, stderr=subprocess.STDOUT, env=env)
+    ctl = start_controller(stats, log, env)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = rclpy.create_node("flood_source", context=ctx)
     try:
         pub = node.create_publisher(Imu, "imu", QoSProfile(depth=10))
         fins = node.create_publisher(Float64, "fin/deflection", QoSProfile(depth=10))
-        deadline = time.monotonic() + 60.0
-        while pub.get_subscription_count() < 1:          # the controller's reader
-            if ctl.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the controller did not subscribe /imu (status {ctl.poll()})")
-            time.sleep(0.02)
+        wait_readers(pub, 1, [ctl])                      # the controller's
         m = Imu()
         m.orientation.w = 1.0
         m.header.frame_id = "x" * frame_len
@@ -74,12 +65,7 @@ def _case(rate_hz: float, frame_len: int, duration_s: float, work: Path, env: di
     finally:
         node.destroy_node()
         ctx.try_shutdown()
-        ctl.send_signal(signal.SIGINT)
-        try:
-            ctl.wait(30)
-        except subprocess.TimeoutExpired:
-            ctl.kill()
-            ctl.wait()
+        stop(ctl)
         log.close()
     if not stats.exists():
         raise RuntimeError(f"the controller wrote no statistics (status {ctl.returncode}); "

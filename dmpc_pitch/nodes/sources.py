@@ -23,7 +23,13 @@ second (``GraphNode.check_sources``):
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
+
+#: what the rule's warning lines say, for a reader of a node's output (dmpc-pitch run stops a
+#: run whose nodes say it at the start)
+SECOND_SOURCE_LINE = re.compile(r"a second publisher on \S+: .+?, besides \S+"
+                                r"|\d+ publishers on \S+ at once: [^;]+")
 
 #: the name the graph gives an endpoint whose node it does not know yet (discovery order)
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
