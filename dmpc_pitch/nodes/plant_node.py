@@ -127,6 +127,8 @@ class PlantNode(GraphNode):
 
     # -- real time -----------------------------------------------------------------------
     def on_timer(self) -> None:
+        if self.finished:                 # ended (a tick the same spin still runs)
+            return
         now = time.monotonic_ns()
         self.stats.period("physics_timer", self.dt_ns).record(now)
         t = self.grid_time(self.dt_ns)
