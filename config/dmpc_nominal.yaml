@@ -85,6 +85,10 @@ controller:
     model_delay_s: 0.015
     realization: companion
     model_error_filter_s: 0.0
+    estimator: 'off'
+    estimator_omega_rad_s: 20.0
+    estimator_zeta: 0.7
+    estimator_ratio_s2: 100.0
     model.ne: 2.8284271247461903
     model.l_m: 3.386
     model.m_kg: 260.0

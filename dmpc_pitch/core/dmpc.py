@@ -39,6 +39,11 @@ satisfies
 
 (because ym2(k) = ym2(k-1) + K Ts u(k-1)), and yp0(k) = ym1(k) + s(k); ym2 - ym2_d is the
 finite window above. So the filter adds one stable state (pole af) to the linear form.
+
+Estimator (not in the paper; ``DMPCParams.estimator``, 'off' = the paper's law): the
+models' states are corrected each tick from the measured pitch rate before eq. (19)-(20)
+(``core.estimator``: equations, gain design, the offset-free argument). It changes the
+linear form's matrices, not its state, and works with or without the model-error filter.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ import numpy as np
 
 from .decomposition import Decomposition, DecompositionError, decompose, integrator_count
 from .delay import split_delay_matrices
+from .estimator import EstimatorDesign, EstimatorDesignError, corrected_form, design_estimator
 from .linear_law import LinearForm, LinearLaw
 from .lti import StateSpace, cont2discrete, ss2tf, tf2ss
 from .params import DMPCParams, ParameterError
@@ -83,6 +89,10 @@ class DMPCDesign:
     delay_whole: int = 0     # m in delay = m Ts + f
     delay_frac_s: float = 0.0
     af: float = 0.0          # pole of the model-error filter (0: off, eq. (19) as printed)
+    # continuous realization of Gmp (the delayed model's coordinates) and the estimator
+    Ac: np.ndarray = field(default=None, repr=False)
+    Bc: np.ndarray = field(default=None, repr=False)
+    estimator: EstimatorDesign | None = None
 
     @property
     def n(self) -> int:
@@ -169,10 +179,24 @@ def design_dmpc(num, den, p: DMPCParams, Ts_s: float) -> DMPCDesign:
     # delayed model, exact fractional delay of the input (modified z-transform)
     ssc = StateSpace.from_tf(qn, qd)
     Ad, G_old, G_new, m = split_delay_matrices(ssc, Ts, p.model_delay_s)
-    return DMPCDesign(Ts_s=Ts, H=H, ar=ar, Am1=Am1, Bm1=Bm1, Cm1=Cm1, K=K, g0=g0, Kd=Kd,
-                      Kxm1=np.asarray(Kxm1), delay_s=p.model_delay_s, decomposition=dec,
-                      Ad=Ad, Bd_old=G_old[:, 0], Bd_new=G_new[:, 0], Cd=ssc.C[0],
-                      delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts, af=p.filter_pole(Ts))
+    d = DMPCDesign(Ts_s=Ts, H=H, ar=ar, Am1=Am1, Bm1=Bm1, Cm1=Cm1, K=K, g0=g0, Kd=Kd,
+                   Kxm1=np.asarray(Kxm1), delay_s=p.model_delay_s, decomposition=dec,
+                   Ad=Ad, Bd_old=G_old[:, 0], Bd_new=G_new[:, 0], Cd=ssc.C[0],
+                   delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts, af=p.filter_pole(Ts),
+                   Ac=ssc.A, Bc=ssc.B[:, 0])
+    return with_estimator(d, p)
+
+
+def with_estimator(d: DMPCDesign, p: DMPCParams) -> DMPCDesign:
+    """The design with the estimator of ``p`` (``core.estimator``; 'off': none)."""
+    try:
+        est = design_estimator(p.estimator, Ac=d.Ac, Bc=d.Bc, Cc=d.Cd, K=d.K, Ad=d.Ad,
+                               Bw=d.Bd_old + d.Bd_new, Am1=d.Am1, Cm1=d.Cm1, Ts_s=d.Ts_s,
+                               tau_s=d.delay_s, omega_rad_s=p.estimator_omega_rad_s,
+                               zeta=p.estimator_zeta, ratio_s2=p.estimator_ratio_s2)
+    except EstimatorDesignError as exc:
+        raise DMPCDesignError(str(exc)) from exc
+    return dataclasses.replace(d, estimator=est)
 
 
 def with_reference_pole(d: DMPCDesign, ar: float) -> DMPCDesign:
@@ -187,10 +211,28 @@ def linear_form(d: DMPCDesign) -> LinearForm:
     and the past applied inputs; yp0 = yp - ym_d + ym (eq. (19)) is folded into L, and
     for the integrating part ym2 - ym2_d = K (Ts sum u(k-i) + f u(k-m-1)) (module doc).
     With the model-error filter on (af > 0) z ends with s(k-1) (module doc) and
-    u = Kd w - Kd (1 - af) yp + L z.
+    u = Kd w - Kd (1 - af) yp + L z. With an estimator the models are corrected from the
+    measured rate first (``core.estimator.corrected_form``).
     """
-    if d.af > 0.0:
-        return _filtered_form(d)
+    form = _filtered_form(d) if d.af > 0.0 else _paper_form(d)
+    if d.estimator is None:
+        return form
+    G, c = estimator_vectors(d, form.p)
+    return corrected_form(form, G, c)
+
+
+def estimator_vectors(d: DMPCDesign, p: int):
+    """(G, c) of the estimator on a state of length p: z <- z + G (q - c . z)."""
+    n, m, est = d.n, d.delay_whole, d.estimator
+    G, c = np.zeros(p), np.zeros(p)
+    G[:n], G[n:2 * n] = est.Lm, est.Ld
+    c[n:2 * n] = est.Cq
+    c[2 * n + m] = est.Dq                           # u(k-m-1), the input just before t_k
+    return G, c
+
+
+def _paper_form(d: DMPCDesign) -> LinearForm:
+    """Eq. (19)-(20) without the filter or the estimator."""
     n, m = d.n, d.delay_whole
     M, N = _model_shift(d)
     p = M.shape[0]
@@ -255,7 +297,8 @@ class DMPC(LinearLaw):
     """The DMPC law, eq. (19)-(20), behind the common interface (``core.laws.ControlLaw``).
 
     ``limit_rad`` is the fin limit; the internal models see the limited (and, through
-    ``applied``, the actually applied) input. The rate input is not used. ``params``
+    ``applied``, the actually applied) input. The rate input is used by the estimator
+    only (off: not at all). ``params``
     (the tuning the design came from) is needed for run-time retuning of Tr.
     """
 
@@ -275,20 +318,30 @@ class DMPC(LinearLaw):
         self._set_form(linear_form(self.design))
 
     def retune(self, p: DMPCParams) -> None:
-        """Take the run-time fields of ``p`` (Tr_s); any other change is refused."""
+        """Take the run-time fields of ``p`` (Tr_s, the estimator); any other change is
+        refused. The state is kept (bumpless): the estimator changes the form, not its layout."""
         cur = self.params
         if cur is None:
             raise ParameterError("DMPC tuning: this DMPC was given explicit gains; nothing to retune")
         cur.check_runtime_change(p)
+        p.ar(self.design.Ts_s)                                # Tr_s checked before anything changes
+        est_fields = ("estimator", "estimator_omega_rad_s", "estimator_zeta", "estimator_ratio_s2")
+        if any(getattr(p, f) != getattr(cur, f) for f in est_fields):
+            self.design = with_estimator(self.design, p)      # DMPCDesignError: nothing changed
+            self.params = cur.replace(**{f: getattr(p, f) for f in est_fields})
+            self._set_form(linear_form(self.design))
         if p.Tr_s != cur.Tr_s:
             self.set_reference_time(p.Tr_s)
 
-    def step_reference(self, w_rad: float, yp_rad: float) -> float:
+    def step_reference(self, w_rad: float, yp_rad: float, rate_rad_s: float = 0.0) -> float:
         """The same law written with the design's matrices (slow; for tests)."""
         d = self.design
         z = np.asarray(self._z)
         n, m = d.n, d.delay_whole
         xm1, xd, hist = z[:n], z[n:2 * n], z[2 * n:2 * n + m + 1]
+        if d.estimator is not None:    # models corrected from the measured rate (core.estimator)
+            e = rate_rad_s - float(d.estimator.Cq @ xd) - d.estimator.Dq * hist[m]
+            xm1, xd = xm1 + d.estimator.Lm * e, xd + d.estimator.Ld * e
         ym2_minus_ym2d = d.K * (d.Ts_s * hist[:m].sum() + d.delay_frac_s * hist[m])
         if d.af > 0.0:                 # model-error filter: s(k) = e_f(k) + ym2(k) (module doc)
             e = yp_rad - float(d.Cd @ xd) + ym2_minus_ym2d

@@ -286,6 +286,19 @@ class DMPCParams(Params):
     model_error_filter_s: float = spec(0.0, "s", "not in paper (core/dmpc.py, IMC robustness filter)",
                                        "time constant Tf of a first-order low-pass on the model error "
                                        "yp - ym_d of eq. (19) (0: off, the paper's law)", lo=0.0, hi=100.0)
+    estimator: str = spec("off", "", "not in paper (core/estimator.py, docs/dmpc.md)",
+                          "correct the internal models from the measured pitch rate: 'off' (the "
+                          "paper's law), 'poles' (placed estimator poles) or 'kalman' (steady-state "
+                          "Kalman gain)", choices=("off", "poles", "kalman"), runtime=True)
+    estimator_omega_rad_s: float = spec(20.0, "rad/s", "not in paper (core/estimator.py)",
+                                        "natural frequency of the estimator's poles (estimator: poles)",
+                                        lo=0.0, lo_open=True, hi=1000.0, runtime=True)
+    estimator_zeta: float = spec(0.7, "1", "not in paper (core/estimator.py)",
+                                 "damping of the estimator's poles (estimator: poles)",
+                                 lo=0.0, lo_open=True, hi=10.0, runtime=True)
+    estimator_ratio_s2: float = spec(100.0, "s^2", "not in paper (core/estimator.py)",
+                                     "fin-input disturbance variance over rate-noise variance "
+                                     "(estimator: kalman)", lo=0.0, lo_open=True, hi=1e12, runtime=True)
 
     def ar(self, Ts_s: float) -> float:
         """Reference-model pole ar from Tr at the sampling time Ts (docs/paper_gaps.md, gap 3)."""

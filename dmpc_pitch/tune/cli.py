@@ -167,7 +167,7 @@ def check_inputs(base, kinds, unc, req, sp) -> None:
         lo, hi = np.array(space.bounds).T
         for a, d, rf, uf, H in itertools.product(sp.design_CLalpha_factor, sp.design_CLdelta_factor,
                                                  sp.design_rho_factor, sp.design_u_factor, sp.H):
-            p = space.params(np.clip([lo[0], H, a, d, rf, uf, lo[6]], lo, hi))
+            p = space.params(np.clip([lo[0], H, a, d, rf, uf, lo[6], hi[7], lo[8]], lo, hi))
             try:
                 design_scenario(base, "dmpc", p).law()
             except (DMPCDesignError, DecompositionError, ParameterError) as exc:

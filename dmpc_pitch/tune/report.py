@@ -153,11 +153,13 @@ HEADER = ("| design | settled | lin. stable | nominal settling [s] | worst settl
 def _params_text(k: str, p: dict) -> str:
     if k == "dmpc":
         tf = p["model_error_filter_s"]
+        we = p.get("estimator_omega_rad_s", 0.0)
         return (f"Tr = {p['Tr_s']:.4g} s, H = {p['H']}, "
                 f"designed on CLalpha x{p['design_CLalpha_factor']:.4g}, "
                 f"CLdelta x{p['design_CLdelta_factor']:.4g}, rho {p['design_rho_kg_m3']:.4g} kg/m^3, "
                 f"airspeed {p['design_u_m_s']:.4g} m/s, model-error filter "
-                + (f"Tf = {tf:.4g} s" if tf > 0 else "off"))
+                + (f"Tf = {tf:.4g} s" if tf > 0 else "off") + ", estimator "
+                + (f"poles {we:.4g} rad/s, zeta {p['estimator_zeta']:.4g}" if we > 0 else "off"))
     return (f"Kp = {p['Kp']:.4g}, Kr = {p['Kr']:.4g}, wf = {p['omega_f_rad_s']:.4g} rad/s, "
             f"zf = {p['zeta_f']:.4g}")
 
@@ -202,15 +204,19 @@ def _slow_section(results) -> list[str]:
          "whatever the plant (an internal-model controller does not damp the body mode: "
          "docs/paper_reproduction.md section 8). A transient excited in that mode decays as "
          "exp(-sigma t); to fall from a fraction A of the step to the 2 % band takes ln(A / 0.02) / "
-         "sigma. The slowest closed-loop pole at the nominal point and the corners (linearized, "
+         "sigma. The estimator (core/estimator.py, docs/dmpc.md) corrects the models from the "
+         "measured rate, which replaces those poles by its own under a mismatch. The slowest "
+         "closed-loop pole at the nominal point and the corners (linearized, "
          "no fin limit), next to the design model's and the plant's short-period poles "
          "(s = -sigma +- j w):", "",
          "| design | point | slowest pole: sigma [1/s], w [rad/s] | design model: sigma, w | "
          "plant body: sigma, w | 2 % time of exp(-sigma t) from 100 % [s] |",
          "| --- | --- | --- | --- | --- | --- |"]
+    h = r["history"]
     for label, params in (("files'", r["paper"].params),
-                          ("tuned", r["history"].chosen.params if r["history"] and r["history"].chosen
-                           else None)):
+                          ("tuned, estimator off", h.without_estimator.params
+                           if h and h.without_estimator else None),
+                          ("tuned", h.chosen.params if h and h.chosen else None)):
         if params is None:
             continue
         for row in slow_modes(r, params):
@@ -221,6 +227,31 @@ def _slow_section(results) -> list[str]:
                      f"{row['model_sigma']:.3f}, {row['model_omega']:.3f} | {row['body_sigma']:.3f}, "
                      f"{row['body_omega']:.3f} | {np.log(50.0) / row['sigma']:.2f} |")
     L.append("")
+    return L
+
+
+def side_by_side(results) -> list[str]:
+    """The designs of both controllers in one table: files', tuned without and with the
+    estimator (DMPC), tuned (compensator)."""
+    rows = []
+    for k, r in results.items():
+        h = r["history"]
+        rows.append((f"{k}, files' design", r["paper"]))
+        if h is not None and h.without_estimator is not None:
+            rows.append((f"{k}, tuned, estimator off", h.without_estimator))
+        if h is not None and h.chosen is not None:
+            on = k == "dmpc" and h.chosen.params.get("estimator_omega_rad_s", 0.0) > 0
+            rows.append((f"{k}, tuned" + (", estimator on" if on else ""), h.chosen))
+    L = ["| design | settled | nominal / worst settling [s] | worst overshoot [%] | worst rate energy > 1 Hz "
+         "| worst fin TV [rad] | min gain factor / PM [deg] / delay margin [s] | min stab. margin |",
+         "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, e in rows:
+        s = e.summary
+        L.append(f"| {name} | {s.settled}/{s.runs} | {_f(s.nominal_settling_s)} / "
+                 f"{_f(s.worst_settling_s)} | {_f(s.worst_overshoot_pct, 1)} | "
+                 f"{_f(s.worst_rate_energy, 6)} | "
+                 f"{_f(s.worst_fin_tv_rad, 3)} | {_f(s.min_gain_margin)} / {_f(s.min_phase_margin_deg, 1)} / "
+                 f"{_f(s.min_delay_margin_s, 4)} | {_f(s.min_stability_margin, 3)} |")
     return L
 
 
@@ -301,6 +332,8 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
         if h is not None and h.chosen is not None:
             L.append(_row(f"{k}, tuned" if h.chosen.stage == "verify" else
                           f"{k}, tuned (search set only: not verified, interrupted)", h.chosen))
+        if h is not None and h.without_estimator is not None:
+            L.append(_row(f"{k}, tuned, estimator off", h.without_estimator))
     L.append("")
     for k, r in results.items():
         h = r["history"]
@@ -316,6 +349,11 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
                   if h.interrupted and h.evaluations else f"in {h.rounds_done} round(s)")
         L.append(f"- {k}, tuned: {_params_text(k, e.params)}: {verdict}. {len(h.evaluations)} designs "
                  f"evaluated {rounds}, {h.wall_s:.0f} s.")
+        if h.without_estimator is not None:
+            w = h.without_estimator
+            L.append(f"- {k}, tuned, estimator off (the same search's best design without the estimator, "
+                     f"verified on the whole set): {_params_text(k, w.params)}: "
+                     + ("meets every requirement" if w.feasible else "does NOT meet the requirements") + ".")
     L += ["", "![pitch at the corners](figures/tuning_responses.png)", "",
           "## Speed against robustness", "",
           "Every design the search evaluated whose runs all settled on the search set: worst-case "
@@ -342,6 +380,7 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
     L += ["## The paper's claims under fair tuning of both", "",
           "Both controllers tuned by the same search against the same requirements over the same "
           "uncertainty set; judged on the whole set:", ""] + claims(results)
+    L += ["", "The designs side by side (whole set):", ""] + side_by_side(results)
     L += ["", "## How to re-run", "", f"    {command}", "",
           "Code: `dmpc_pitch/tune/` (uncertainty.py: the set; requirements.py: requirements and score; "
           "search.py: design spaces and the search; evaluate.py: runs, metrics and margins; scaleout.py: "

@@ -8,8 +8,10 @@ delay and readings stay those of the user's files):
   factor, design airspeed factor, log10 Tf]: the reference-model time, the coincidence
   horizon (an integer), the rocket the DMPC is designed on (the files' model with these
   factors: the design need not be the nominal model; density and airspeed move its
-  short-period damping, which the internal model keeps as a closed-loop pole, docs/tuning.md)
-  and the model-error filter's time constant (below log10 Ts the filter is off);
+  short-period damping, which the internal model keeps as a closed-loop pole, docs/tuning.md),
+  the model-error filter's time constant (below log10 Ts the filter is off), and the
+  estimator's poles, x += [log10 omega_e, zeta_e] (``core.estimator``, mode 'poles'; below
+  the low end of the omega range the estimator is off, the paper's eq. (19));
 - compensator: x = [Kp, Kr, log10 wf, zf] of eq. (23)-(24).
 
 Procedure (``tune``), per controller:
@@ -72,6 +74,11 @@ class SearchParams(Params):
                                   lo=0.01, hi=10.0)
     model_error_filter_s: tuple = _rng((0.0, 5.0), "s", "range of the model-error filter's time "
                                        "constant Tf (the search may also turn it off)", lo=0.0, hi=100.0)
+    estimator_omega_rad_s: tuple = _rng((0.3, 30.0), "rad/s", "range of the DMPC estimator's pole "
+                                        "frequency (the search may also turn the estimator off)",
+                                        lo=1e-3, hi=1000.0)
+    estimator_zeta: tuple = _rng((0.3, 1.5), "1", "range of the DMPC estimator's pole damping",
+                                 lo=0.01, hi=10.0)
     Kp: tuple = _rng((-8.0, -0.2), "rad/rad", "range of the compensator's Kp")
     Kr: tuple = _rng((-3.0, -0.02), "rad/(rad/s)", "range of the compensator's Kr")
     omega_f_rad_s: tuple = _rng((6.0, 300.0), "rad/s", "range of the rate filter's wf", lo=0.01)
@@ -97,7 +104,7 @@ class SearchParams(Params):
 
     def _check_relations(self) -> None:
         for name in ("Tr_s", "H", "design_CLalpha_factor", "design_CLdelta_factor", "design_rho_factor",
-                     "design_u_factor", "model_error_filter_s",
+                     "design_u_factor", "model_error_filter_s", "estimator_omega_rad_s", "estimator_zeta",
                      "Kp", "Kr", "omega_f_rad_s", "zeta_f"):
             r = getattr(self, name)
             if len(r) != 2 or not r[0] < r[1]:
@@ -126,17 +133,21 @@ class Space:
     Ts_s: float
     model_rho_kg_m3: float = 1.225      # the files' design model (the factors multiply these)
     model_u_m_s: float = 75.0
+    estimator_off_below: float = -math.inf   # log10 omega_e below which the estimator is off
 
     def params(self, x) -> dict:
         """The design's parameters (YAML names and values) of the vector x, each rounded to
         ``DIGITS`` significant digits (the values evaluated are the values written)."""
         x = [float(v) for v in x]
         if self.kind == "dmpc":
-            log_tr, H, a, d, rf, uf, log_tf = x
+            log_tr, H, a, d, rf, uf, log_tf, log_we, ze = x
             Tf = 10.0 ** log_tf if log_tf >= math.log10(self.Ts_s) else 0.0
+            on = log_we >= self.estimator_off_below
             return dict(Tr_s=_sig(10.0 ** log_tr), H=int(round(H)), design_CLalpha_factor=_sig(a),
                         design_CLdelta_factor=_sig(d), design_rho_kg_m3=_sig(self.model_rho_kg_m3 * rf),
-                        design_u_m_s=_sig(self.model_u_m_s * uf), model_error_filter_s=_sig(Tf))
+                        design_u_m_s=_sig(self.model_u_m_s * uf), model_error_filter_s=_sig(Tf),
+                        estimator_omega_rad_s=_sig(10.0 ** log_we) if on else 0.0,
+                        estimator_zeta=_sig(ze))
         Kp, Kr, log_wf, zf = x
         return dict(Kp=_sig(Kp), Kr=_sig(Kr), omega_f_rad_s=_sig(10.0 ** log_wf), zeta_f=_sig(zf))
 
@@ -144,9 +155,11 @@ class Space:
         """The vector of a design's parameters, clipped into the bounds."""
         if self.kind == "dmpc":
             tf = params["model_error_filter_s"]
+            we = params.get("estimator_omega_rad_s", 0.0)
             x = [math.log10(params["Tr_s"]), params["H"], params["design_CLalpha_factor"],
                  params["design_CLdelta_factor"], params["design_rho_kg_m3"] / self.model_rho_kg_m3,
-                 params["design_u_m_s"] / self.model_u_m_s, math.log10(tf) if tf > 0 else self.bounds[6][0]]
+                 params["design_u_m_s"] / self.model_u_m_s, math.log10(tf) if tf > 0 else self.bounds[6][0],
+                 math.log10(we) if we > 0 else self.bounds[7][0], params.get("estimator_zeta", 0.7)]
         else:
             x = [params["Kp"], params["Kr"], math.log10(params["omega_f_rad_s"]), params["zeta_f"]]
         lo, hi = np.array(self.bounds).T
@@ -161,13 +174,16 @@ def space_of(kind: str, p: SearchParams, Ts_s: float, base: Scenario | None = No
         tf_hi = max(p.model_error_filter_s[1], 2 * Ts_s)
         tf_lo = math.log10(p.model_error_filter_s[0]) if p.model_error_filter_s[0] > 0 \
             else math.log10(Ts_s) - 0.5
+        we_lo, we_hi = (math.log10(v) for v in p.estimator_omega_rad_s)
         return Space("dmpc", ("log10 Tr", "H", "design CLalpha factor", "design CLdelta factor",
-                              "design rho factor", "design airspeed factor", "log10 Tf"),
+                              "design rho factor", "design airspeed factor", "log10 Tf",
+                              "log10 estimator omega", "estimator zeta"),
                      ((math.log10(p.Tr_s[0]), math.log10(p.Tr_s[1])), tuple(p.H),
                       tuple(p.design_CLalpha_factor), tuple(p.design_CLdelta_factor),
-                      tuple(p.design_rho_factor), tuple(p.design_u_factor), (tf_lo, math.log10(tf_hi))),
-                     (False, True, False, False, False, False, False), Ts_s,
-                     model_rho_kg_m3=model.rho_kg_m3, model_u_m_s=model.u_m_s)
+                      tuple(p.design_rho_factor), tuple(p.design_u_factor), (tf_lo, math.log10(tf_hi)),
+                      (we_lo - 0.3, we_hi), tuple(p.estimator_zeta)),
+                     (False, True, False, False, False, False, False, False, False), Ts_s,
+                     model_rho_kg_m3=model.rho_kg_m3, model_u_m_s=model.u_m_s, estimator_off_below=we_lo)
     return Space("compensator", ("Kp", "Kr", "log10 wf", "zf"),
                  (tuple(p.Kp), tuple(p.Kr), (math.log10(p.omega_f_rad_s[0]), math.log10(p.omega_f_rad_s[1])),
                   tuple(p.zeta_f)), (False,) * 4, Ts_s)
@@ -182,18 +198,30 @@ def design_scenario(base: Scenario, kind: str, params: dict) -> Scenario:
                               CLdelta_factor=params["design_CLdelta_factor"],
                               rho_kg_m3=params["design_rho_kg_m3"], u_m_s=params["design_u_m_s"])
         return sc.with_(dmpc=base.dmpc.replace(Tr_s=params["Tr_s"], H=params["H"],
-                                               model_error_filter_s=params["model_error_filter_s"]),
+                                               model_error_filter_s=params["model_error_filter_s"],
+                                               **estimator_fields(params)),
                         design_rocket=model, dmpc_design=None)
     return sc.with_(compensator=base.compensator.replace(**params))
+
+
+def estimator_fields(params: dict) -> dict:
+    """The DMPCParams estimator fields of a design's parameters (omega 0: off)."""
+    we = float(params.get("estimator_omega_rad_s", 0.0))
+    if we <= 0.0:
+        return dict(estimator="off")
+    return dict(estimator="poles", estimator_omega_rad_s=we, estimator_zeta=float(params["estimator_zeta"]))
 
 
 def base_params(base: Scenario, kind: str) -> dict:
     """The files' own design (the paper's, for the shipped configuration) as parameters."""
     if kind == "dmpc":
         m = base.nominal_design_rocket()
+        on = base.dmpc.estimator == "poles"
         return dict(Tr_s=base.dmpc.Tr_s, H=base.dmpc.H, design_CLalpha_factor=m.CLalpha_factor,
                     design_CLdelta_factor=m.CLdelta_factor, design_rho_kg_m3=m.rho_kg_m3,
-                    design_u_m_s=m.u_m_s, model_error_filter_s=base.dmpc.model_error_filter_s)
+                    design_u_m_s=m.u_m_s, model_error_filter_s=base.dmpc.model_error_filter_s,
+                    estimator_omega_rad_s=base.dmpc.estimator_omega_rad_s if on else 0.0,
+                    estimator_zeta=base.dmpc.estimator_zeta)
     c = base.compensator
     return dict(Kp=c.Kp, Kr=c.Kr, omega_f_rad_s=c.omega_f_rad_s, zeta_f=c.zeta_f)
 
@@ -271,6 +299,7 @@ class History:
     interrupted: bool = False
     rounds_done: int = 0
     wall_s: float = 0.0
+    without_estimator: Evaluation | None = None    # DMPC: the best design with the estimator off
 
     def best(self, n: int = 1, feasible_only: bool = False, rnd: int | None = None) -> list[Evaluation]:
         """The ``n`` best distinct designs (of search round ``rnd``, default the last)."""
@@ -374,6 +403,16 @@ def tune_controller(pool, base: Scenario, kind: str, unc: UncertaintyParams, req
         cands = history.verified or history.best(1)
         if cands:
             history.chosen = min(cands, key=lambda e: e.score)
+    if kind == "dmpc" and not history.interrupted and history.chosen is not None \
+            and estimator_fields(history.chosen.params)["estimator"] != "off":
+        off = [e for e in history.evaluations if e.round == history.rounds_done and e.stage == "search"
+               and estimator_fields(e.params)["estimator"] == "off"]
+        if off:             # the same search's best without the estimator, for the comparison
+            best_off = min(off, key=lambda e: e.score)
+            history.without_estimator, _ = verify(pool, full, best_off.params)
+            progress(f"{kind}: best design without the estimator, verified on {full.runs} runs: "
+                     f"{'feasible' if history.without_estimator.feasible else 'NOT feasible'} "
+                     f"({_short(history.without_estimator)})")
     history.wall_s = time.perf_counter() - t0
     return history
 
