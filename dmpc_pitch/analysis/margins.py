@@ -108,6 +108,29 @@ def closed_loop_poles(plant_abc, controller: ct.StateSpace) -> np.ndarray:
     return np.linalg.eigvals(A)
 
 
+def excited_poles(plant_abc, controller: ct.StateSpace, rel_tol: float = 1e-6):
+    """The closed-loop poles that the loop's responses contain: (poles, weights).
+
+    A realization of the loop can hold modes that no input reaches (the DMPC with its
+    estimator keeps the difference of its two models, an open-loop mode of the model that
+    nothing excites). A pole's weight is the size of its modal residue from a disturbance
+    at the fin input and a disturbance on the measured pitch to the measured pitch, relative
+    to the largest; poles with a weight below ``rel_tol`` are left out.
+    """
+    Ap, Bp, Cp = plant_abc
+    Ac, Bc, Cc, Dc = controller.A, controller.B, controller.C, controller.D
+    A = np.block([[Ap + Bp @ Dc @ Cp, Bp @ Cc], [Bc @ Cp, Ac]])
+    nc = Ac.shape[0]
+    B = np.hstack([np.vstack([Bp, np.zeros((nc, 1))]), np.vstack([Bp @ Dc[:, :1], Bc[:, :1]])])
+    C = np.hstack([Cp[:1], np.zeros((1, nc))])
+    lam, V = np.linalg.eig(A)
+    W = np.linalg.inv(V)
+    res = np.abs(C @ V).ravel() * np.linalg.norm(W @ B, axis=1)
+    weight = res / max(float(np.max(res)), 1e-300)
+    keep = weight >= rel_tol
+    return lam[keep], weight[keep]
+
+
 def closed_loop_radius(plant_abc, controller: ct.StateSpace) -> float:
     """Largest |pole| of ``closed_loop_poles`` (< 1: stable)."""
     return float(np.max(np.abs(closed_loop_poles(plant_abc, controller))))

@@ -55,7 +55,7 @@ import numpy as np
 
 from .decomposition import Decomposition, DecompositionError, decompose, integrator_count
 from .delay import split_delay_matrices
-from .estimator import EstimatorDesign, EstimatorDesignError, corrected_form, design_estimator
+from .estimator import PARAM_FIELDS, EstimatorDesign, EstimatorDesignError, corrected_form, design_estimator
 from .linear_law import LinearForm, LinearLaw
 from .lti import StateSpace, cont2discrete, ss2tf, tf2ss
 from .params import DMPCParams, ParameterError
@@ -185,6 +185,11 @@ def design_dmpc(num, den, p: DMPCParams, Ts_s: float) -> DMPCDesign:
                    delay_whole=m, delay_frac_s=p.model_delay_s - m * Ts, af=p.filter_pole(Ts),
                    Ac=ssc.A, Bc=ssc.B[:, 0])
     return with_estimator(d, p)
+
+
+def estimator_changed(old: DMPCParams, new: DMPCParams) -> bool:
+    """Whether the estimator's parameters differ between two tunings."""
+    return any(getattr(old, f) != getattr(new, f) for f in PARAM_FIELDS)
 
 
 def with_estimator(d: DMPCDesign, p: DMPCParams) -> DMPCDesign:
@@ -325,10 +330,9 @@ class DMPC(LinearLaw):
             raise ParameterError("DMPC tuning: this DMPC was given explicit gains; nothing to retune")
         cur.check_runtime_change(p)
         p.ar(self.design.Ts_s)                                # Tr_s checked before anything changes
-        est_fields = ("estimator", "estimator_omega_rad_s", "estimator_zeta", "estimator_ratio_s2")
-        if any(getattr(p, f) != getattr(cur, f) for f in est_fields):
+        if estimator_changed(cur, p):
             self.design = with_estimator(self.design, p)      # DMPCDesignError: nothing changed
-            self.params = cur.replace(**{f: getattr(p, f) for f in est_fields})
+            self.params = cur.replace(**{f: getattr(p, f) for f in PARAM_FIELDS})
             self._set_form(linear_form(self.design))
         if p.Tr_s != cur.Tr_s:
             self.set_reference_time(p.Tr_s)

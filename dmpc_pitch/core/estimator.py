@@ -57,6 +57,8 @@ from .linear_law import LinearForm
 
 #: estimator modes of ``DMPCParams.estimator``
 MODES = ("off", "poles", "kalman")
+#: the DMPCParams fields the estimator is designed from (all of them run-time)
+PARAM_FIELDS = ("estimator", "estimator_omega_rad_s", "estimator_zeta", "estimator_ratio_s2")
 
 
 class EstimatorDesignError(ValueError):

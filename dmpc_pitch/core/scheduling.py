@@ -54,7 +54,7 @@ import numpy as np
 from .atmosphere import dynamic_pressure_Pa
 from .body_linear import body_pitch_tf
 from .compensator import linear_form as compensator_form
-from .dmpc import DMPCDesign, design_dmpc, linear_form, with_reference_pole
+from .dmpc import DMPCDesign, design_dmpc, estimator_changed, linear_form, with_estimator, with_reference_pole
 from .limits import check_limit
 from .linear_law import LawInputError, LinearForm, rest_point
 from .params import CompensatorParams, DMPCParams, ParameterError, Params, RocketParams, spec
@@ -397,8 +397,11 @@ class DMPCSchedule:
         self._tabulate()
 
     def retuned(self, p: DMPCParams) -> DMPCSchedule:
-        """The same grid with another Tr (only Kd changes, eq. (20)): no redesign."""
+        """The same grid with another Tr (only Kd changes, eq. (20)) and estimator (only its
+        gains change): no redesign of the models."""
         designs = [[with_reference_pole(d, p.ar(self.Ts_s)) for d in row] for row in self.designs]
+        if estimator_changed(self.p, p):
+            designs = [[with_estimator(d, p) for d in row] for row in designs]
         return DMPCSchedule(self.rocket, p, self.Ts_s, self.sp, designs)
 
     def _tabulate(self) -> None:

@@ -165,9 +165,10 @@ def _params_text(k: str, p: dict) -> str:
 
 
 def slow_modes(r, params: dict, kind: str = "dmpc") -> list[dict]:
-    """The slowest closed-loop pole (linearized, no fin limit) at the nominal point and the
-    corners, and for the DMPC the short-period pole of its design model."""
-    from ..analysis.margins import closed_loop_poles, feedback_part, law_controller, plant_matrices
+    """The slowest closed-loop pole (linearized, no fin limit) that the responses contain
+    (``analysis.margins.excited_poles``) at the nominal point and the corners, and for the
+    DMPC the short-period pole of its design model."""
+    from ..analysis.margins import excited_poles, feedback_part, law_controller, plant_matrices
     from ..core.body_linear import coefficients
     from .search import design_scenario
     from .uncertainty import plants, sample_set
@@ -179,7 +180,7 @@ def slow_modes(r, params: dict, kind: str = "dmpc") -> list[dict]:
     rockets, acts = plants(s, base.rocket, base.actuator, base.timing.dt_s)
     rows = []
     for b, (rocket, act) in enumerate(zip(rockets, acts, strict=True)):
-        poles = closed_loop_poles(plant_matrices(rocket, act, sc.sensor, sc.Ts_s), ctrl)
+        poles, _ = excited_poles(plant_matrices(rocket, act, sc.sensor, sc.Ts_s), ctrl)
         z = poles[np.argmax(np.abs(poles))]
         sp = np.log(complex(z)) / sc.Ts_s
         c = coefficients(rocket)
