@@ -72,6 +72,10 @@ sensor:
     omega_rad_s: 169.64600329384882
     zeta: 0.5
     tau_s: 0.0085
+    rate_noise_density: 0.0
+    rate_bias_rad_s: 0.0
+    pitch_noise_rad: 0.0
+    noise_seed: 1
     imu_rate_hz: 100.0
     frame_id: imu_link
     angular_velocity_variance: 3.0e-06

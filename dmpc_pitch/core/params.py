@@ -259,6 +259,17 @@ class SensorParams(Params):
                               lo=0.0, lo_open=True)
     zeta: float = spec(0.5, "1", "eq. (11)", "sensor damping z2", lo=0.0, lo_open=True)
     tau_s: float = spec(0.0085, "s", "eq. (11)", "all-pass time constant tau", lo=0.0)
+    rate_noise_density: float = spec(0.0, "rad/s/sqrt(Hz)", "not in paper (core/sensor.py)",
+                                     "white noise density of the measured rate (0: none; a BMI088 "
+                                     "gyro: 2.44e-4, docs/sensor_noise.md)", lo=0.0, hi=1.0)
+    rate_bias_rad_s: float = spec(0.0, "rad/s", "not in paper (core/sensor.py)",
+                                  "constant bias of the measured rate (a BMI088's zero-rate offset: "
+                                  "up to 0.0175)", lo=-1.0, hi=1.0)
+    pitch_noise_rad: float = spec(0.0, "rad", "not in paper (core/sensor.py)",
+                                  "standard deviation of white noise on the measured pitch, per sample",
+                                  lo=0.0, hi=1.0)
+    noise_seed: int = spec(1, "", "not in paper (core/sensor.py)",
+                           "seed of the sensor noise (numpy default_rng)", lo=0)
 
 
 # --------------------------------------------------------------------------------------

@@ -6,6 +6,12 @@ The paper does not say where the controllers' pitch comes from. This package's s
 integrates its own measured rate: Theta_s = int Omega_s dt = Gs(s) Theta(s) (Gs(0) = 1),
 as an IMU's attitude output would without drift. The integration is part of the
 continuous block, so it is exact, not a sum of samples.
+
+Noise (not in the paper; ``SensorNoise``, off by default): each sample of the measured
+rate gets a constant bias and white noise of density n [rad/s/sqrt(Hz)], standard
+deviation n sqrt(fs / 2) at the sample rate fs (the noise in the sampled band); each sample
+of the pitch gets white noise of its own standard deviation. The pitch is not given the
+rate's bias: an attitude output is the work of a filter that removes the gyro's drift.
 """
 
 from __future__ import annotations
@@ -22,6 +28,24 @@ def sensor_tf(p: SensorParams):
     num = np.polymul([w * w], [-p.tau_s, 1.0])
     den = np.polymul([1.0, 2.0 * z * w, w * w], [p.tau_s, 1.0])
     return num, den
+
+
+class SensorNoise:
+    """``apply(rate_rad_s, pitch_rad) -> (rate, pitch)`` with the noise of ``p`` (module doc),
+    one call per sample at ``sample_rate_hz``; without noise the inputs come back unchanged."""
+
+    def __init__(self, p: SensorParams, sample_rate_hz: float):
+        self.bias = float(p.rate_bias_rad_s)
+        self.sigma_rate = float(p.rate_noise_density) * float(np.sqrt(sample_rate_hz / 2.0))
+        self.sigma_pitch = float(p.pitch_noise_rad)
+        self.active = self.bias != 0.0 or self.sigma_rate > 0.0 or self.sigma_pitch > 0.0
+        self.rng = np.random.default_rng(p.noise_seed)
+
+    def apply(self, rate_rad_s: float, pitch_rad: float) -> tuple[float, float]:
+        if not self.active:
+            return rate_rad_s, pitch_rad
+        r, p = self.rng.standard_normal(2)
+        return (rate_rad_s + self.bias + self.sigma_rate * float(r), pitch_rad + self.sigma_pitch * float(p))
 
 
 class RateSensor:

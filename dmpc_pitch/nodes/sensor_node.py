@@ -3,7 +3,8 @@
 Follows the true rate Q on /pitch_rate/true at the physics rate (FOH between samples),
 and every Imu period (``imu_rate_hz``, 100 Hz by default: the law's rate) publishes
 sensor_msgs/Imu stamped with the sample time, carrying the measured rate and pitch
-(REP-103 signs, ``msgs.ImuWriter``).
+(REP-103 signs, ``msgs.ImuWriter``), with the sensor noise of its parameters
+(``core.sensor.SensorNoise``: none by default).
 
 - sim-time: the i-th rate message is Q(t_i), t_i = i dt; the sample at t_0 is the
   sensor's initial output (as ``sim.closed_loop``).
@@ -20,7 +21,7 @@ from std_msgs.msg import Float64
 from ..config.loading import check_lockstep_imu
 from ..config.schema import ImuParams
 from ..core.params import SensorParams
-from ..core.sensor import RateSensor
+from ..core.sensor import RateSensor, SensorNoise
 from ..timing.lockstep import CountedStream
 from .base import GraphNode, run
 from .msgs import ImuWriter
@@ -31,6 +32,7 @@ class SensorNode(GraphNode):
         super().__init__("sensor", args)
         self.sensor = RateSensor(self.config[SensorParams])
         ip = self.config[ImuParams]
+        self.noise = SensorNoise(self.config[SensorParams], ip.imu_rate_hz)
         self.writer = ImuWriter(ip.frame_id, ip.angular_velocity_variance, ip.orientation_variance)
         self.dt_ns = self.timing.dt_ns
         self.period_ns = int(round(1e9 / ip.imu_rate_hz))       # a multiple of dt (validated)
@@ -52,7 +54,7 @@ class SensorNode(GraphNode):
             else:
                 rate_m, pitch_m = self.sensor.step(t, msg.data)
             if t % self.period_ns == 0:
-                self.pub.publish(self.writer.cdr(t, rate_m, pitch_m))
+                self.pub.publish(self.writer.cdr(t, *self.noise.apply(rate_m, pitch_m)))
             return
         t = self.grid_time(self.dt_ns)
         if self.last_t is None:
@@ -64,7 +66,7 @@ class SensorNode(GraphNode):
         tick = t // self.period_ns
         if self.last_tick is None or tick > self.last_tick:
             self.last_tick = tick
-            self.pub.publish(self.writer.cdr(t, rate_m, pitch_m))
+            self.pub.publish(self.writer.cdr(t, *self.noise.apply(rate_m, pitch_m)))
 
 
 def main(args: list[str] | None = None) -> int:

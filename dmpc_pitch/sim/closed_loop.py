@@ -37,7 +37,7 @@ from ..core.body_linear import LinearBody
 from ..core.delay import check_delay_grid
 from ..core.params import ParameterError
 from ..core.reference import Reference
-from ..core.sensor import RateSensor
+from ..core.sensor import RateSensor, SensorNoise
 
 
 @dataclass
@@ -104,6 +104,7 @@ def simulate(sc: Scenario, duration_s: float | None = None, controller=None,
     act = Actuator(sc.actuator)
     body = make_body(sc)
     sens = RateSensor(sc.sensor)
+    noise = SensorNoise(sc.sensor, timing.rate_hz)
     ref = Reference(sc.reference)
 
     out = {k: np.empty(n) for k in ("t", "ref", "pitch", "rate", "pm", "rm", "cmd", "defl")}
@@ -124,6 +125,7 @@ def simulate(sc: Scenario, duration_s: float | None = None, controller=None,
                 for stamp, sv, srho in samples:
                     flight.airspeed(stamp, sv)
                     flight.density(stamp, srho)
+        rate_m, pitch_m = noise.apply(rate_m, pitch_m)                # 1: the sample's noise
         u = ctrl.step(t_k, w, pitch_m, rate_m)                       # 3
         if flown is not None:
             air["V"][k], air["rho"][k] = V, rho

@@ -24,7 +24,7 @@ from ..core.actuator import Actuator
 from ..core.delay import check_delay_grid
 from ..core.params import ParameterError
 from ..core.reference import Reference
-from ..core.sensor import RateSensor
+from ..core.sensor import RateSensor, SensorNoise
 from ..core.supervisor import Supervisor, SupervisorParams
 from ..core.telemetry import TelemetryParams, imu_sample
 from .closed_loop import SimResult, make_body
@@ -64,6 +64,7 @@ def simulate_supervised(sc: Scenario, imu_rate_hz: float | None = None, duration
     if sup is None:
         sup = Supervisor(sc.law(), sc.limit_rad, timing.Ts_s, supervisor, telemetry, lockstep=lockstep)
     act, body, sens = Actuator(sc.actuator), make_body(sc), RateSensor(sc.sensor)
+    noise = SensorNoise(sc.sensor, 1e9 / P)
     ref = Reference(sc.reference)
     out = {k: np.empty(n) for k in ("t", "ref", "pitch", "rate", "pm", "rm", "cmd", "defl")}
     rate, pitch = body.output()
@@ -77,6 +78,7 @@ def simulate_supervised(sc: Scenario, imu_rate_hz: float | None = None, duration
             tick = sup.tick_due(t)
             if tick is not None:
                 sup.set_reference(ref.value_rad(tick))
+            rate_m, pitch_m = noise.apply(rate_m, pitch_m)
             cmd = sup.on_imu(imu_sample(t, pitch_m, rate_m), t)
             if cmd is not None:                   # issued at its tick, or at the sample if later
                 u = cmd
