@@ -284,6 +284,14 @@ def test_nodes_stop_on_sigint_while_the_loop_runs(procs, executor, mode):  # noq
     # state change it reports on purpose; a traceback or a FATAL from a callback is not)
     noisy = {n: o[-800:] for n, o in outputs.items() if re.search(r"Traceback|FATAL", o)}
     assert not noisy, noisy
+    # the middleware's own teardown is bounded and reported (nodes/base.py): seen, not hidden
+    from dmpc_pitch.nodes.base import MIDDLEWARE_TEARDOWN_LINE
+
+    slow = [n for n, o in outputs.items() if MIDDLEWARE_TEARDOWN_LINE in o]
+    if slow:
+        import warnings
+
+        warnings.warn(f"middleware teardown did not return in time in: {', '.join(slow)}", stacklevel=1)
 
 
 def _set(client_node, executor, target: str, params: list, timeout: float = 30.0):
@@ -432,3 +440,44 @@ def test_explicit_gains_replace_the_designed_ones():
     assert [other.step(k, 0.1, 0.001 * k, 0.0) for k in range(50)] != u
     with pytest.raises(ParameterError, match=r"Kxm1 = \[1\.0\]: expected 2 numbers"):
         law_from_config(schema.validate("controller", {"explicit_gains": True, "Kd": 1.0, "Kxm1": [1.0]}))
+
+
+def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
+    """A destroy_node that does not return (as rcl's node finalization once did when every
+    node of a loop left at once) holds the node up for MIDDLEWARE_TEARDOWN_S at most, and
+    the node says so in one line; this package's own part ran first, in order."""
+    import threading
+
+    from dmpc_pitch.nodes import base
+
+    monkeypatch.setattr(base, "MIDDLEWARE_TEARDOWN_S", 0.05)
+    release, calls = threading.Event(), []
+
+    class Stuck:
+        def close(self):
+            calls.append("close")
+
+        def destroy_node(self):
+            calls.append("destroy_node")
+            release.wait()
+
+    class Spinner:
+        def shutdown(self):
+            calls.append("shutdown")
+
+    base._teardown(Stuck(), Spinner(), "plant")
+    release.set()
+    err = capfd.readouterr().err
+    assert calls == ["close", "shutdown", "destroy_node"]
+    assert f"[WARN] [plant]: {base.MIDDLEWARE_TEARDOWN_LINE} 0.05 s" in err
+    assert len(err.strip().splitlines()) == 1
+
+    calls.clear()
+
+    class Quick(Stuck):
+        def destroy_node(self):
+            calls.append("destroy_node")
+
+    base._teardown(Quick(), Spinner(), "plant")
+    assert calls == ["close", "shutdown", "destroy_node"]
+    assert capfd.readouterr().err == ""

@@ -48,6 +48,7 @@ AIM_BATCH_S = 10.0           # aim: 1000 runs of 50 s at 1 ms in under 10 s
 AIM_RATIO = 20.0             # ... at least 20x faster than the baseline
 AIM_DMPC_STEP_US = 2.0       # ... and a DMPC step under 2 us
 AIM_SCHEDULED_STEP_US = 5.0  # ... and a scheduled DMPC tick (redesign included) under 5 us
+AIM_ESTIMATOR_RATIO = 2.0    # ... and the DMPC with its estimator at most 2x the plain step
 SMALL_STEP_RAD = 0.01        # a step small enough that neither controller reaches the limit
 
 
@@ -168,6 +169,10 @@ def controller_step_costs(number: int = 20000, repeat: int = 7) -> dict:
     out["dmpc_step_reference_us"] = _best_us(lambda: dmpc.step_reference(0.1, 0.02),
                                              max(number // 10, 1), repeat)
     out["dmpc_numpy_us"] = _best_us(lambda: dmpc_np(0, 0.1, 0.02, 0.0), max(number // 10, 1), repeat)
+    est = sc.with_(loop=LoopParams(controller="dmpc"),
+                   dmpc=sc.dmpc.replace(estimator="poles", estimator_omega_rad_s=3.0)).law()
+    out["dmpc_estimator_step_us"] = _best_us(lambda: est.step(0, 0.1, 0.02, 0.01), number, repeat)
+    out["dmpc_plain_again_us"] = _best_us(lambda: dmpc.step(0, 0.1, 0.02, 0.0), number, repeat)
     out["compensator_step_us"] = _best_us(lambda: comp.step(0, 0.1, 0.02, 0.01), number, repeat)
     out["compensator_numpy_us"] = _best_us(lambda: comp_np(0, 0.1, 0.02, 0.01),
                                            max(number // 10, 1), repeat)
@@ -319,6 +324,10 @@ def format_report(res: dict) -> str:
     lines.append(f"    DMPC.step           {s['dmpc_step_us']:6.2f} us   DMPC.step_reference (numpy) "
                  f"{s['dmpc_step_reference_us']:6.2f} us   ratio {ratio:.1f}x"
                  f"   aim < {AIM_DMPC_STEP_US:g} us")
+    plain = min(s["dmpc_step_us"], s["dmpc_plain_again_us"])
+    lines.append(f"    DMPC.step, estimator on {s['dmpc_estimator_step_us']:6.2f} us   plain (best of two "
+                 f"timings) {plain:6.2f} us   ratio {s['dmpc_estimator_step_us'] / plain:.2f}x   "
+                 f"aim <= {AIM_ESTIMATOR_RATIO:g}x")
     lines.append(f"    Compensator.step    {s['compensator_step_us']:6.2f} us   numpy matrix form "
                  f"          {s['compensator_numpy_us']:6.2f} us   ratio "
                  f"{s['compensator_numpy_us'] / s['compensator_step_us']:.1f}x")

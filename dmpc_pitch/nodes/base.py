@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import faulthandler
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -175,6 +176,10 @@ def _one_line(exc: BaseException) -> str:
 #: teardown longer than this [s] dumps every thread's traceback to stderr and exits 1
 #: (below the launcher's 5 s between SIGINT and SIGTERM, so a hang is reported, not killed)
 TEARDOWN_LIMIT_S = 4.0
+#: the middleware's part of the teardown is waited for this long [s] (``_teardown``)
+MIDDLEWARE_TEARDOWN_S = 3.0
+#: how that line starts (tests look for it)
+MIDDLEWARE_TEARDOWN_LINE = "teardown: the middleware did not destroy the node within"
 #: how often a node looks at who publishes its inputs [s] (nodes.sources)
 SOURCES_PERIOD_S = 1.0
 #: longest wait inside one spin_once [s]: the latency of a stop request
@@ -265,25 +270,42 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
             code = node.exit_code
     finally:
         stop.release()
-        _teardown(node, spinner)
+        _teardown(node, spinner, kind)
     if exit_process:
         _exit(code)
     return code
 
 
-def _teardown(node: DescribedNode | None, spinner) -> None:
-    """In order, bounded by TEARDOWN_LIMIT_S (then a traceback of every thread and status 1)."""
+def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> None:
+    """In order. This package's part (``close``, the spinner's ``shutdown``) is bounded by
+    TEARDOWN_LIMIT_S: past it, a traceback of every thread and status 1. The middleware's
+    part (``destroy_node``, the context) runs in a thread of its own, waited for up to
+    MIDDLEWARE_TEARDOWN_S: past it the node says so in one line and ends with its status
+    (the wait was seen inside rcl's node finalization, once in many runs, when every node of
+    a loop left at once; the node's endpoints then leave the graph when their lease ends)."""
     faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
     try:
         if node is not None:
             node.close()
         if spinner is not None:
             spinner.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
     finally:
         faulthandler.cancel_dump_traceback_later()
+    done = threading.Event()
+
+    def middleware() -> None:
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            done.set()
+
+    threading.Thread(target=middleware, name="teardown", daemon=True).start()
+    if not done.wait(MIDDLEWARE_TEARDOWN_S):
+        print(f"[WARN] [{kind}]: {MIDDLEWARE_TEARDOWN_LINE} {MIDDLEWARE_TEARDOWN_S:g} s "
+              "(rcl node finalization); ending without it: its endpoints leave the graph when "
+              "their DDS lease ends", file=sys.stderr)
 
 
 def _exit(code: int) -> None:
