@@ -30,7 +30,7 @@ import numpy as np
 
 from ..config.scenario import Scenario
 from ..core import atmosphere
-from ..core.params import ParameterError
+from ..core.params import UNCERTAINTY_BOX, ParameterError
 from ..core.scheduling import rocket_at
 from ..core.trajectory import FlightProfile
 from ..sim.closed_loop import SimResult, simulate
@@ -39,8 +39,8 @@ from . import metrics
 
 CONTROLLERS = ("dmpc", "compensator")
 MODES = ("fixed", "scheduled")
-PLANTS = (("nominal", 1.0, 1.0), ("a0.6_d0.6", 0.6, 0.6), ("a0.6_d1.4", 0.6, 1.4),
-          ("a1.4_d0.6", 1.4, 0.6), ("a1.4_d1.4", 1.4, 1.4))
+PLANTS = (("nominal", 1.0, 1.0),
+          *((f"a{a}_d{d}", a, d) for a in UNCERTAINTY_BOX for d in UNCERTAINTY_BOX))
 LOSS_AT_S = 20.0              # the air-data loss run: NaN airspeed from this time on
 ROOT = Path(__file__).resolve().parents[2]
 COMMAND = "dmpc-pitch envelope"
@@ -458,7 +458,8 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
         q0 = res["runs"]["dmpc/fixed/nominal"]["steps"][i]["q_Pa"]
         L.append(f"| {y1 * 1e3:g} mrad at {t0:g} s | {q0 * 1e-3:.2f} | " + " | ".join(cells) + " |")
     L += ["", f"![pitch and fin against time]({rel['time']})", "",
-          "Over the box (plant CLalpha and CLdelta factors 0.6 / 1.4, laws designed on the nominal "
+          f"Over the box (plant CLalpha and CLdelta factors {UNCERTAINTY_BOX[0]:g} / "
+          f"{UNCERTAINTY_BOX[1]:g}, laws designed on the nominal "
           "model): tracking RMS [mrad] / worst overshoot [%] / time at the fin limit [%]:", "",
           "| plant | " + " | ".join(STYLE) + " |", "| --- |" + " --- |" * len(STYLE)]
     names = [p[0] for p in PLANTS if f"dmpc/fixed/{p[0]}" in res["runs"]]

@@ -38,6 +38,7 @@ import numpy as np
 from ..config.scenario import LoopParams, Scenario
 from ..core.actuator import Actuator
 from ..core.body_linear import body_state_space
+from ..core.params import UNCERTAINTY_BOX
 from ..core.reference import Reference
 from ..core.sensor import RateSensor
 from ..sim.batch import FIELDS, simulate_batch
@@ -232,7 +233,7 @@ def run_core_bench(runs: int = 1000, duration_s: float = 50.0, physics_dt_s: flo
                          f"{duration_s}: expected runs >= 1, baseline_runs >= 0, duration_s > 0")
     baseline_runs = min(baseline_runs, runs)
     rng = np.random.default_rng(seed)
-    a, d = rng.uniform(0.6, 1.4, runs), rng.uniform(0.6, 1.4, runs)
+    a, d = rng.uniform(*UNCERTAINTY_BOX, runs), rng.uniform(*UNCERTAINTY_BOX, runs)
     steps = runs * int(round(duration_s / physics_dt_s))
     res = dict(runs=runs, duration_s=duration_s, physics_dt_s=physics_dt_s, seed=seed,
                baseline_runs=baseline_runs, plant_steps=steps,
@@ -287,7 +288,8 @@ def format_report(res: dict) -> str:
     """The benchmark's printed report."""
     lines = [f"core benchmark: {res['runs']} runs x {res['duration_s']:g} s at a "
              f"{res['physics_dt_s'] * 1e3:g} ms plant step = {res['plant_steps']:.3g} plant "
-             f"steps per controller (CLalpha, CLdelta uniform in [0.6, 1.4], seed {res['seed']}; "
+             f"steps per controller (CLalpha, CLdelta uniform in [{UNCERTAINTY_BOX[0]:g}, "
+             f"{UNCERTAINTY_BOX[1]:g}], seed {res['seed']}; "
              f"OPENBLAS_NUM_THREADS={res['blas_threads']})"]
     for kind, r in res["controllers"].items():
         lines.append(f"  {kind}:")

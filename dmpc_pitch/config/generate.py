@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..core.params import range_text
+from ..core.params import UNCERTAINTY_BOX, range_text
 from .kinds import DEFAULT_CONFIG, NODE_KINDS, loop_nodes
 from .schema import NODES, SHARED, defaults, entries, shared_names
 
@@ -36,8 +36,8 @@ def config_document(law: str, plant_overrides: dict | None = None) -> dict:
     return doc
 
 
-#: robustness corners of Sec. 4: CLalpha and CLdelta factors 0.6 / 1.4
-CORNERS = {f"corner_a{a}_d{d}": (a, d) for a in (0.6, 1.4) for d in (0.6, 1.4)}
+#: robustness corners of Sec. 4: the ends of the CLalpha and CLdelta factors' box
+CORNERS = {f"corner_a{a}_d{d}": (a, d) for a in UNCERTAINTY_BOX for d in UNCERTAINTY_BOX}
 
 
 #: the envelope overlay (docs/envelope.md): the profile flown, both laws scheduled, a

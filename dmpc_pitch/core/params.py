@@ -172,6 +172,10 @@ class Params:
         return rows
 
 
+#: the +-40 % uncertainty box of Sec. 4: (low, high) of the factors on CLalpha and CLdelta
+UNCERTAINTY_BOX = (0.6, 1.4)
+
+
 # --------------------------------------------------------------------------------------
 # The rocket body, eq. (1)-(10)
 # --------------------------------------------------------------------------------------
@@ -198,9 +202,11 @@ class RocketParams(Params):
     CD: float = spec(0.3, "1", "not in paper (docs/paper_gaps.md, gap 5)",
                      "drag coefficient (nonlinear plant only)", lo=0.0)
     g_m_s2: float = spec(9.80665, "m/s^2", "eq. (1)", "gravity (nonlinear plant only)", lo=0.0)
-    CLalpha_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLalpha (0.6..1.4 in paper)",
+    CLalpha_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLalpha "
+                                 f"({UNCERTAINTY_BOX[0]:g}..{UNCERTAINTY_BOX[1]:g} in paper)",
                                  lo=0.0, lo_open=True, hi=10.0)
-    CLdelta_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLdelta (0.6..1.4 in paper)",
+    CLdelta_factor: float = spec(1.0, "1", "Sec. 4", "variation factor on CLdelta "
+                                 f"({UNCERTAINTY_BOX[0]:g}..{UNCERTAINTY_BOX[1]:g} in paper)",
                                  lo=0.0, lo_open=True, hi=10.0)
     b1_reading: str = spec("CLdelta", "", "eq. (10), docs/paper_gaps.md, gap 2",
                            "coefficient in b1: 'CLdelta' (linearization) or 'CLalpha' (as printed)",

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.params import UNCERTAINTY_BOX  # noqa: E402
 from ..core.process import frequency_response, step_response  # noqa: E402
 from .readings import PAPER  # noqa: E402
 from .studies import CORNERS  # noqa: E402
@@ -77,7 +78,8 @@ def fig_variation(path: Path, corners: dict, kind: str, title: str) -> Path:
     """Fig. 6 / 7: one controller at the nine corners (nominal, both +, both - highlighted)."""
     r = corners[kind]["result"]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
-    bold = {(1.0, 1.0): "k", (1.4, 1.4): "C3", (0.6, 0.6): "C0"}
+    lo, hi = UNCERTAINTY_BOX
+    bold = {(1.0, 1.0): "k", (hi, hi): "C3", (lo, lo): "C0"}
     for i, c in enumerate(CORNERS):
         color = bold.get(c, "0.6")
         lw = 1.2 if c in bold else 0.6

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ..analysis.metrics import LIMIT_TOL_FRAC, OSCILLATION_CUTOFF_HZ
+from ..core.params import UNCERTAINTY_BOX
 from .readings import PAPER, READINGS, Reading, values
 from .studies import CORNERS, FACTORS, KINDS, SS_WINDOW_S
 
@@ -368,6 +369,7 @@ def _mc_block(mc) -> str:
 
 def section_monte_carlo(R) -> str:
     mc, mc2 = R.mc, R.mc_alt
+    lo, hi = UNCERTAINTY_BOX
     alt = ""
     if mc2 is not None:
         alt = f"""
@@ -379,7 +381,7 @@ has the nominal margins given there):
 """
     return f"""## 6. Monte Carlo over the +-40 % box
 
-{len(mc.a)} samples, CLalpha and CLdelta factors independent and uniform in [0.6, 1.4], seed {mc.seed}
+{len(mc.a)} samples, CLalpha and CLdelta factors independent and uniform in [{lo:g}, {hi:g}], seed {mc.seed}
 (numpy default_rng), {R.base.reference.duration_s:g} s runs with the fin limit (`sim.batch.simulate_batch`).
 A run is *settled* (operational stability) when every sample is finite and the pitch stays within
 +-2 % of the step around the reference over the last {SS_WINDOW_S:g} s; *linearly stable* = all

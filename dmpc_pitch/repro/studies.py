@@ -26,11 +26,11 @@ from ..analysis.margins import (
 )
 from ..analysis.metrics import OSCILLATION_CUTOFF_HZ, fin_metrics, oscillation_energy, step_metrics
 from ..config.scenario import Scenario
-from ..core.params import TimingParams
+from ..core.params import UNCERTAINTY_BOX, TimingParams
 from ..sim.batch import simulate_batch
 
 KINDS = ("dmpc", "compensator")
-FACTORS = (0.6, 1.0, 1.4)
+FACTORS = (UNCERTAINTY_BOX[0], 1.0, UNCERTAINTY_BOX[1])
 CORNERS = tuple((a, d) for a in FACTORS for d in FACTORS)
 SS_WINDOW_S = 5.0
 FIELDS = ("pitch_rad", "rate_rad_s", "command_rad")
@@ -150,8 +150,8 @@ class MonteCarlo:
 
 def monte_carlo(base: Scenario, n: int, seed: int, progress: Progress) -> MonteCarlo:
     rng = np.random.default_rng(seed)
-    a = rng.uniform(0.6, 1.4, n)
-    d = rng.uniform(0.6, 1.4, n)
+    a = rng.uniform(*UNCERTAINTY_BOX, n)
+    d = rng.uniform(*UNCERTAINTY_BOX, n)
     mc = MonteCarlo(a=a, d=d, seed=seed, rho_kg_m3=base.rocket.rho_kg_m3)
     plants = sampled_plants(base, a, d)
     for kind in KINDS:

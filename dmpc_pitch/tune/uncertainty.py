@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.params import ActuatorParams, ParameterError, Params, RocketParams, spec
+from ..core.params import UNCERTAINTY_BOX, ActuatorParams, ParameterError, Params, RocketParams, spec
 
 #: the varied quantities, in the order of the Monte Carlo draws
 DIMENSIONS = ("CLalpha_factor", "CLdelta_factor", "rho_factor", "u_factor", "extra_delay_s",
@@ -41,8 +41,8 @@ def _range(default, unit, doc, lo=0.0, lo_open=True, hi=None):
 class UncertaintyParams(Params):
     """The uncertainty set (module doc): each range is [low, high]; low = high: not varied."""
 
-    CLalpha_factor: tuple = _range((0.6, 1.4), "1", "range of the factor on CLalpha", hi=10.0)
-    CLdelta_factor: tuple = _range((0.6, 1.4), "1", "range of the factor on CLdelta", hi=10.0)
+    CLalpha_factor: tuple = _range(UNCERTAINTY_BOX, "1", "range of the factor on CLalpha", hi=10.0)
+    CLdelta_factor: tuple = _range(UNCERTAINTY_BOX, "1", "range of the factor on CLdelta", hi=10.0)
     rho_factor: tuple = _range((1.0, 1.0), "1", "range of the factor on the air density", hi=10.0)
     u_factor: tuple = _range((1.0, 1.0), "1", "range of the factor on the airspeed", hi=10.0)
     extra_delay_s: tuple = _range((0.0, 0.0), "s", "range of the loop delay added to Td (rounded "
