@@ -16,11 +16,8 @@ counted from the end of that header):
 
 - std_msgs/Float64: float64 data at 0;
 - rosgraph_msgs/Clock, builtin_interfaces/Time: int32 sec at 0, uint32 nanosec at 4;
-- sensor_msgs/Imu: header stamp sec at 0, nanosec at 4, frame_id length L (with its NUL)
-  at 8, characters at 12; then from q0 = align8(12 + L): orientation x y z w at
-  q0 + 0..24, orientation_covariance at q0 + 32, angular_velocity x y z at q0 + 104..120,
-  angular_velocity_covariance at q0 + 128, linear_acceleration at q0 + 200..216,
-  linear_acceleration_covariance at q0 + 224; the message ends at q0 + 296.
+- sensor_msgs/Imu: ``core.imu_cdr`` (the stamp at 0 and 4, the frame_id's length L at 8,
+  the float64 from q0 = align8(12 + L)).
 
 Every read is bounded by the message's own length: a message too short for its layout
 (cut, or a frame_id length that runs past its end) is skipped and counted per topic
@@ -40,21 +37,25 @@ from pathlib import Path
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from ..core import imu_cdr
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 FLOAT64 = "std_msgs/msg/Float64"
 IMU = "sensor_msgs/msg/Imu"
 CLOCK = "rosgraph_msgs/msg/Clock"
 TIME = "builtin_interfaces/msg/Time"
 
-#: Imu fields by name: offset from q0 (see module doc)
-IMU_FIELDS = {
-    "orientation.x": 0, "orientation.y": 8, "orientation.z": 16, "orientation.w": 24,
-    "angular_velocity.x": 104, "angular_velocity.y": 112, "angular_velocity.z": 120,
-    "linear_acceleration.x": 200, "linear_acceleration.y": 208, "linear_acceleration.z": 216,
-    "orientation_covariance.0": 32, "angular_velocity_covariance.0": 128,
-}
+#: the Imu fields read, by name: offset from q0 (``core.imu_cdr``)
+IMU_FIELDS = {name: 8 * imu_cdr.INDEX[name] for name in (
+    "orientation.x", "orientation.y", "orientation.z", "orientation.w",
+    "angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
+    "linear_acceleration.x", "linear_acceleration.y", "linear_acceleration.z",
+    "orientation_covariance.0", "angular_velocity_covariance.0",
+)}
 #: bytes of an Imu from q0 to its end (the linear-acceleration covariance ends there)
-IMU_TAIL_BYTES = 296
+IMU_TAIL_BYTES = imu_cdr.BODY_BYTES
+#: bytes from q0 that hold every field read
+_IMU_READ_BYTES = max(IMU_FIELDS.values()) + 8
 #: this package's recorder writes its facts under this custom_data key
 RECORDER_KEY = "dmpc_pitch.recorder"
 
@@ -181,7 +182,7 @@ def decode_fast(msgtype: str, buf: np.ndarray, data: np.ndarray,
     if msgtype in (FLOAT64, CLOCK, TIME):
         need = 12
     elif msgtype == IMU:
-        need = 16
+        need = imu_cdr.ENCAPSULATION_BYTES + imu_cdr.HEAD_BYTES
     else:
         return None
     data, length = np.asarray(data, dtype=np.int64), np.asarray(length, dtype=np.int64)
@@ -194,13 +195,13 @@ def decode_fast(msgtype: str, buf: np.ndarray, data: np.ndarray,
     stamp = _col(b, 4, "<i4").astype(np.int64) * 1_000_000_000 + _col(b, 8, "<u4")
     if msgtype != IMU:
         return {"stamp_ns": stamp}, ok
-    q_rel = 4 + ((12 + _col(b, 12, "<u4").astype(np.int64) + 7) & ~7)
+    q_rel = imu_cdr.ENCAPSULATION_BYTES + imu_cdr.body_offset(_col(b, 12, "<u4").astype(np.int64))
     fits = q_rel + IMU_TAIL_BYTES <= length[ok]          # the whole message within its length
     if not fits.all():
         ok = ok.copy()
         ok[np.flatnonzero(ok)[~fits]] = False
         stamp, q_rel = stamp[fits], q_rel[fits]
-    q = _block(buf, data[ok] + q_rel, 224)
+    q = _block(buf, data[ok] + q_rel, _IMU_READ_BYTES)
     out = {"stamp_ns": stamp}
     for name, off in IMU_FIELDS.items():
         out[name] = _col(q, off, "<f8")

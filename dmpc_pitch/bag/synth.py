@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import imu_cdr
 from .writer import BagWriter
 
-ENCAP = b"\x00\x01\x00\x00"          # CDR little endian
+ENCAP = imu_cdr.LITTLE_ENDIAN         # CDR little endian
 _F64 = struct.Struct("<4sd")
 _TIME = struct.Struct("<4siI")
 
@@ -39,14 +40,13 @@ class ImuEncoder:
 
     def __init__(self, frame_id: str = "base_link", rate_var: float = 1e-6, att_var: float = 1e-4):
         fid = frame_id.encode() + b"\x00"
-        head_len = 12 + len(fid)
-        pad = (-head_len) % 8
-        self._prefix = struct.Struct(f"<4siII{len(fid)}s{pad}x")
+        pad = imu_cdr.body_offset(len(fid)) - imu_cdr.HEAD_BYTES - len(fid)
+        self._prefix = struct.Struct(f"<4siII{len(fid)}s{pad}x")     # core.imu_cdr: HEAD, frame_id
         self._fid = fid
         cov_o = [att_var, 0, 0, 0, att_var, 0, 0, 0, att_var]
         cov_w = [rate_var, 0, 0, 0, rate_var, 0, 0, 0, rate_var]
         cov_a = [-1.0] + [0.0] * 8                      # Imu.msg: no linear acceleration
-        self._body = struct.Struct("<4d9d3d9d3d9d")
+        self._body = imu_cdr.BODY["<"]
         self._cov = (cov_o, cov_w, cov_a)
 
     def encode_full(self, t_ns: int, q_xyzw, w_xyz, a_xyz, accel_known: bool = True) -> bytes:

@@ -15,20 +15,34 @@ as a DiagnosticArray.
 The controller takes its Imu serialized and reads the fields straight from the CDR bytes
 (``imu_sample_from_cdr``): rclpy's deserialization builds a message of nine objects and
 three numpy arrays per sample, about ten times the cost of the telemetry checks and the
-law together. The layout is fixed (Imu.msg: a header with one string, then 37 float64);
-anything else (another encapsulation, a short buffer) goes through rclpy's
-deserializer, so the result is the same either way (tested on random messages).
+law together. The layout is fixed (Imu.msg: a header with one string, then 37 float64;
+``core.imu_cdr`` describes it); anything else (another encapsulation, a short buffer)
+goes through rclpy's deserializer, so the result is the same either way (tested on
+random messages).
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+import operator
 import struct
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Imu
 
+from ..core.imu_cdr import (
+    BODY,
+    BODY_BYTES,
+    BODY_DOUBLES,
+    BYTE_ORDER,
+    ENCAPSULATION_BYTES,
+    HEAD,
+    HEAD_BYTES,
+    INDEX,
+    LITTLE_ENDIAN,
+    body_offset,
+)
 from ..core.supervisor import Health
 from ..core.telemetry import ImuSample
 
@@ -58,17 +72,21 @@ class ImuWriter:
         if self._static is None:
             m = self.msg
             frame = m.header.frame_id.encode() + b"\0"
-            head = struct.pack("<I", len(frame)) + frame
-            head += bytes(((12 + len(frame) + 7) & ~7) - 12 - len(frame))   # doubles are 8-aligned
-            self._static = (head, struct.pack("<9d", *m.orientation_covariance),
-                            struct.pack("<9d", *m.angular_velocity_covariance),
-                            struct.pack("<3d9d", 0.0, 0.0, 0.0, *m.linear_acceleration_covariance))
-        head, ocov, wcov, acc = self._static
+            body = [0.0] * BODY_DOUBLES
+            for name in ("orientation_covariance", "angular_velocity_covariance",
+                         "linear_acceleration_covariance"):
+                for i, v in enumerate(getattr(m, name)):
+                    body[INDEX[f"{name}.{i}"]] = v
+            body = BODY["<"].pack(*body)
+            q0, q1, w0, w1 = _ORIENTATION + _ANGULAR_VELOCITY
+            self._static = (len(frame), frame + bytes(body_offset(len(frame)) - HEAD_BYTES - len(frame))
+                            + body[:q0], body[q1:w0], body[w1:])
+        n, head, between, tail = self._static
         half = -0.5 * pitch_rad
         sec, nsec = divmod(int(t_ns), 1_000_000_000)
-        return b"".join((b"\x00\x01\x00\x00", struct.pack("<iI", sec, nsec), head,
-                         struct.pack("<4d", 0.0, math.sin(half), 0.0, math.cos(half)), ocov,
-                         struct.pack("<3d", 0.0, -rate_rad_s, 0.0), wcov, acc))
+        return b"".join((LITTLE_ENDIAN, HEAD["<"].pack(sec, nsec, n), head,
+                         _Q.pack(0.0, math.sin(half), 0.0, math.cos(half)), between,
+                         _W.pack(0.0, -rate_rad_s, 0.0), tail))
 
     def message(self, t_ns: int, rate_rad_s: float, pitch_rad: float) -> Imu:
         m = self.msg
@@ -80,29 +98,37 @@ class ImuWriter:
         return m
 
 
-#: CDR encapsulation kinds (XCDR1, plain) -> struct byte order
-_CDR_ORDER = {b"\x00\x00": ">", b"\x00\x01": "<"}
-_HEAD = {o: struct.Struct(o + "iII") for o in "<>"}        # stamp.sec, stamp.nanosec, len(frame_id)
-_BODY = {o: struct.Struct(o + "37d") for o in "<>"}        # orientation .. linear_acceleration_covariance
+def _span(field: str, n: int) -> tuple[int, int]:
+    """Byte span of ``field``'s ``n`` float64 within the body (``core.imu_cdr``)."""
+    first = INDEX[f"{field}.x"]
+    return 8 * first, 8 * (first + n)
+
+
+_ORIENTATION, _ANGULAR_VELOCITY = _span("orientation", 4), _span("angular_velocity", 3)
+_Q, _W = struct.Struct("<4d"), struct.Struct("<3d")
+#: the body's float64 an ImuSample takes, in the order of its fields after the frame id
+_PICK = operator.itemgetter(*(INDEX[f] for f in (
+    "orientation.x", "orientation.y", "orientation.z", "orientation.w", "orientation_covariance.0",
+    "angular_velocity.x", "angular_velocity.y", "angular_velocity.z", "angular_velocity_covariance.0")))
+_FRAME = ENCAPSULATION_BYTES + HEAD_BYTES                  # where the frame id's characters start
 
 
 def imu_sample_from_cdr(data: bytes) -> ImuSample:
     """``imu_sample`` of a serialized Imu, read from the bytes (module doc)."""
-    order = _CDR_ORDER.get(bytes(data[:2]))
-    if order is not None and len(data) >= 16:
-        sec, nsec, n = _HEAD[order].unpack_from(data, 4)
-        body = 4 + ((12 + n + 7) & ~7)                       # doubles are 8-aligned after the header
-        if n >= 1 and body + 296 <= len(data) and data[16 + n - 1] == 0:
+    order = BYTE_ORDER.get(bytes(data[:2]))
+    if order is not None and len(data) >= _FRAME:
+        sec, nsec, n = HEAD[order].unpack_from(data, ENCAPSULATION_BYTES)
+        body = ENCAPSULATION_BYTES + body_offset(n)
+        if n >= 1 and body + BODY_BYTES <= len(data) and data[_FRAME + n - 1] == 0:
             try:
-                frame = bytes(data[16:16 + n - 1]).decode()
+                frame = bytes(data[_FRAME:_FRAME + n - 1]).decode()
             except UnicodeDecodeError:
                 frame = None
             if frame is not None:
-                v = _BODY[order].unpack_from(data, body)
-                # orientation x y z w, its covariance [0], angular velocity x y z, its covariance [0]
-                return ImuSample(stamp_ns=sec * 1_000_000_000 + nsec, frame_id=frame, qx=v[0], qy=v[1],
-                                 qz=v[2], qw=v[3], orientation_cov0=v[4], wx_rad_s=v[13], wy_rad_s=v[14],
-                                 wz_rad_s=v[15], rate_cov0=v[16])
+                qx, qy, qz, qw, ocov, wx, wy, wz, wcov = _PICK(BODY[order].unpack_from(data, body))
+                return ImuSample(stamp_ns=sec * 1_000_000_000 + nsec, frame_id=frame, qx=qx, qy=qy,
+                                 qz=qz, qw=qw, orientation_cov0=ocov, wx_rad_s=wx, wy_rad_s=wy,
+                                 wz_rad_s=wz, rate_cov0=wcov)
     from rclpy.serialization import deserialize_message
 
     return imu_sample(deserialize_message(bytes(data), Imu))
