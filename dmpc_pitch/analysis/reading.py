@@ -14,9 +14,9 @@ from ..config.topics import TOPICS
 from ..timing.lockstep import STREAMS
 from .log import IMU, Log, LogError, parse_spec, signal
 
-#: this package's counted topics in sim time (``timing.lockstep``): the i-th message of a
-#: publisher is for t = t0 + (i + offset) * period
-COUNTED = STREAMS
+#: this package's counted topics in sim time (``timing.lockstep``), by absolute name: the
+#: i-th message of a publisher is for t = t0 + (i + offset) * period
+COUNTED = {TOPICS[key].absolute: stream for key, stream in STREAMS.items()}
 TIMES = ("auto", "stamp", "sequence")
 IMU_TOPIC = TOPICS["imu"].absolute
 PITCH_TRUE = TOPICS["pitch_true"].absolute

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.topics import TOPICS
 from ..core.params import ActuatorParams
 from ..core.supervisor import LEVEL_NAMES
 from . import flight, metrics
@@ -33,16 +34,21 @@ from .log import Log, LogError, parse_spec, read_log, signal, storage_of
 from .reading import TIMES, find_imu, json_safe, received_live, sig
 
 
+def _data(key: str) -> str:
+    """The spec of the ``data`` field of this package's topic ``key`` (``config.topics``)."""
+    return f"{TOPICS[key].absolute}:data"
+
+
 @dataclass
 class AnalysisOptions:
     """Which signals to use and how to measure. Specs are '/topic[:field]' ('-field' negates)."""
 
-    pitch: str = "/pitch/true:data"              # fallback: <imu>:pitch
-    rate: str = "/pitch_rate/true:data"          # fallback: <imu>:rate
-    reference: str = "/pitch/reference:data"
-    command: str = "/fin/command:data"
-    deflection: str = "/fin/deflection:data"
-    imu: str = "/imu"                            # sensor samples (default: else the one Imu topic)
+    pitch: str = _data("pitch_true")              # fallback: <imu>:pitch
+    rate: str = _data("rate_true")                # fallback: <imu>:rate
+    reference: str = _data("reference")
+    command: str = _data("command")
+    deflection: str = _data("deflection")
+    imu: str = TOPICS["imu"].absolute             # sensor samples (default: else the one Imu topic)
     limit_rad: float = ActuatorParams().limit_rad  # the fin limit the loop ran with
     Ts_s: float = 0.0                            # controller period (missed ticks); 0: from the Imu
     settling_band: float = 0.02

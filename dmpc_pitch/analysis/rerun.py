@@ -37,11 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from ..config.kinds import CONTROLLER_NODE
+from ..config.topics import TOPICS
 from .controller import build_controller
 from .log import LogError, parse_spec, read_log, recording_files, signal, storage_of
-from .reading import find_imu, increasing, json_safe, sample_times
+from .reading import PITCH_TRUE, find_imu, increasing, json_safe, sample_times
 
-DEFAULT_IMU, DEFAULT_REFERENCE, DEFAULT_COMMAND = "/imu", "/pitch/reference:data", "/fin/command:data"
+DEFAULT_IMU = TOPICS["imu"].absolute
+DEFAULT_REFERENCE = f"{TOPICS['reference'].absolute}:data"
+DEFAULT_COMMAND = f"{TOPICS['command'].absolute}:data"
 
 
 def recorded_controller(path: Path) -> str | None:
@@ -55,7 +58,7 @@ def recorded_controller(path: Path) -> str | None:
     ts = get_typestore(Stores.ROS2_JAZZY)
     try:
         with open(recording_files(path)[0], "rb") as f:
-            for _s, _ch, m in make_reader(f).iter_messages(topics=["/diagnostics"]):
+            for _s, _ch, m in make_reader(f).iter_messages(topics=[TOPICS["diagnostics"].absolute]):
                 for st in ts.deserialize_cdr(m.data, "diagnostic_msgs/msg/DiagnosticArray").status:
                     if st.name.startswith("compensator"):
                         return "compensator"
@@ -68,7 +71,7 @@ def recorded_controller(path: Path) -> str | None:
 
 
 def _read(path: Path, imu: str, reference: str, command: str, allow_truncated: bool, notes: list):
-    topics = {imu: (), parse_spec(reference)[0]: (), parse_spec(command)[0]: (), "/pitch/true": ()}
+    topics = {imu: (), parse_spec(reference)[0]: (), parse_spec(command)[0]: (), PITCH_TRUE: ()}
     if storage_of(path) == "ulog":
         from .ulog import read_ulog_log
 

@@ -30,11 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.topics import TOPICS
 from ..core.frames import frd_to_flu, ned_frd_to_enu_flu, pitch_ned_frd_rad
 from .log import FLOAT64, IMU, ULOG_MAGIC, Log, LogError, Series
 
 #: the topics a ULog gives, in this package's names
-IMU_TOPIC, REFERENCE_TOPIC = "/imu", "/pitch/reference"
+IMU_TOPIC, REFERENCE_TOPIC = TOPICS["imu"].absolute, TOPICS["reference"].absolute
 #: uORB topics read
 ATTITUDE, SETPOINT = "vehicle_attitude", "vehicle_attitude_setpoint"
 ANGULAR_VELOCITY, SENSORS = "vehicle_angular_velocity", "sensor_combined"

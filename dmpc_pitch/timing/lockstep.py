@@ -13,7 +13,8 @@ message is"): the i-th message of a counted stream stands for t_i = (i + offset)
       air_data/density                       (the k-th is V(t_k), rho(t_k))
 
 Reliable, transient-local topics lose nothing, so counting is exact. The analysis reads
-recordings with the same table (``STREAMS``).
+recordings with the same table (``STREAMS``), keyed by the topic keys of ``config.topics``
+(the names' owner; timing does not import config: the reader maps keys to names).
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Iterator
 
-#: topic -> (period 'physics' or 'tick', offset): the counted streams of the table above
-STREAMS = {"/pitch/true": ("physics", 0), "/pitch_rate/true": ("physics", 0),
-           "/fin/deflection": ("physics", 1), "/pitch/reference": ("tick", 0),
-           "/fin/command": ("tick", 0)}
+#: topic key (``config.topics.TOPICS``) -> (period 'physics' or 'tick', offset): the counted
+#: streams of the table above
+STREAMS = {"pitch_true": ("physics", 0), "rate_true": ("physics", 0),
+           "deflection": ("physics", 1), "reference": ("tick", 0),
+           "command": ("tick", 0)}
 
 
 class CountedStream:
