@@ -126,16 +126,16 @@ def state_derivative(x, delta, c: _Constants, lib=math, rho: float | None = None
     return du, dw, dQ, Q
 
 
-def rk4_step(x, d0, d1, h, c: _Constants):
-    """One RK4 step of length ``h`` [s], deflection linear from ``d0`` to ``d1`` (FOH)."""
-    dm = 0.5 * (d0 + d1)
-    k1 = state_derivative(x, d0, c)
-    x2 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True))
-    k2 = state_derivative(x2, dm, c)
-    x3 = tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True))
-    k3 = state_derivative(x3, dm, c)
-    x4 = tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True))
-    k4 = state_derivative(x4, d1, c)
+def rk4(f, x, h, u0, um, u1, c):
+    """One classic RK4 step of length ``h`` [s] of dx/dt = ``f(x, u, c)`` (x a tuple), the
+    input ``u`` being ``u0`` at the start of the step, ``um`` at its middle, ``u1`` at its end.
+
+    The one integrator of the bodies (``NonlinearBody`` here, ``trajectory.TrajectoryBody``).
+    """
+    k1 = f(x, u0, c)
+    k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)), um, c)
+    k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)), um, c)
+    k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3, strict=True)), u1, c)
     h6 = h / 6.0
     return tuple(xi + h6 * (a + 2.0 * b + 2.0 * cc + d)
                  for xi, a, b, cc, d in zip(x, k1, k2, k3, k4, strict=True))
@@ -172,8 +172,9 @@ class NonlinearBody:
             n = -(-dt_ns // self._h_max_ns)
             h = dt_ns * 1e-9 / n
             d0, x = self.delta, self.x
-            for i in range(n):
-                x = rk4_step(x, d0 + (d1 - d0) * i / n, d0 + (d1 - d0) * (i + 1) / n, h, self.c)
+            for i in range(n):       # the deflection linear across the substep (FOH)
+                da, db = d0 + (d1 - d0) * i / n, d0 + (d1 - d0) * (i + 1) / n
+                x = rk4(state_derivative, x, h, da, 0.5 * (da + db), db, self.c)
             if not (x[0] > 0.0 and all(math.isfinite(v) for v in x)):
                 raise FloatingPointError(f"body: state {x} left the model's domain (needs u > 0)")
             self.x = x

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 from .atmosphere import H_MAX_M, H_MIN_M, density_kg_m3, dynamic_pressure_Pa
-from .body_nonlinear import NonlinearBodyParams, constants, state_derivative
+from .body_nonlinear import NonlinearBodyParams, constants, rk4, state_derivative
 from .params import ParameterError, Params, RocketParams, spec
 
 #: the default profile (docs/envelope.md): launch exit, boost, coast, descent
@@ -100,6 +100,14 @@ class FlightProfile:
         return [int(round(t * 1e9)) for t in self.t_s]
 
 
+def _stage_derivative(x, stage, c):
+    """(w', Q', Theta') at one RK4 stage, ``stage`` = ((u, u', rho), delta) (module doc)."""
+    (u, _du, rho), delta = stage
+    w, Q, Theta = x
+    _, dw, dQ, dTheta = state_derivative((u, w, Q, Theta), delta, c, rho=rho)
+    return dw, dQ, dTheta
+
+
 class TrajectoryBody:
     """Eq. (1)-(8) along a profile as a block: ``step(t_ns, deflection_rad) -> (Q, Theta)``.
 
@@ -140,15 +148,9 @@ class TrajectoryBody:
         return (dw, dQ, dTheta), self.c.m * (du - du_free)
 
     def _rk4(self, t_s: float, x, d0: float, d1: float, h: float):
-        dm = 0.5 * (d0 + d1)
-        a0, am, a1 = self._air(t_s), self._air(t_s + 0.5 * h), self._air(t_s + h)
-        k1, _ = self._deriv(a0, x, d0)
-        k2, _ = self._deriv(am, tuple(a + 0.5 * h * b for a, b in zip(x, k1, strict=True)), dm)
-        k3, _ = self._deriv(am, tuple(a + 0.5 * h * b for a, b in zip(x, k2, strict=True)), dm)
-        k4, _ = self._deriv(a1, tuple(a + h * b for a, b in zip(x, k3, strict=True)), d1)
-        h6 = h / 6.0
-        return tuple(a + h6 * (p + 2.0 * q + 2.0 * r + s)
-                     for a, p, q, r, s in zip(x, k1, k2, k3, k4, strict=True))
+        """One RK4 step: u and rho at the stages' times, the deflection linear (FOH)."""
+        stages = ((self._air(t_s), d0), (self._air(t_s + 0.5 * h), 0.5 * (d0 + d1)), (self._air(t_s + h), d1))
+        return rk4(_stage_derivative, x, h, *stages, self.c)
 
     def step(self, t_ns: int, deflection_rad: float) -> tuple[float, float]:
         dt_ns = int(t_ns) - self.t_ns
