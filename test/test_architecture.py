@@ -23,6 +23,10 @@ ALLOWED = {
 TOOLS = {"bench", "<top>"}          # cli.py, launcher.py, demo.py, bench_cli.py, bench/: anything
 ROS = ("rclpy", "std_msgs", "sensor_msgs", "rosgraph_msgs", "diagnostic_msgs", "rcl_interfaces",
        "builtin_interfaces")
+#: the one module that may import rclpy's implementation (the rcl wait set and its errors)
+RCLPY_PRIVATE_OWNER = "dmpc_pitch/nodes/spin.py"
+#: parts of an rclpy import path that are its implementation, not its API
+RCLPY_PRIVATE_PARTS = ("impl", "rclpy_implementation")
 
 
 def modules():
@@ -97,3 +101,44 @@ def test_no_private_attribute_of_another_object_is_read():
                     continue                                 # own attributes; os._exit
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: .{node.attr}")
     assert not bad, "\n".join(bad)
+
+
+def private_rclpy_imports(tree) -> list[tuple[int, str]]:
+    """(line, dotted name) of every import of rclpy's implementation (a module or name that
+    starts with '_' or is in RCLPY_PRIVATE_PARTS), whatever it is bound to."""
+    def private(parts: list[str]) -> bool:
+        return parts[0] == "rclpy" and any(p.startswith("_") or p in RCLPY_PRIVATE_PARTS for p in parts[1:])
+
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out += [(node.lineno, f"{node.module}.{a.name}") for a in node.names
+                    if private(node.module.split(".") + [a.name])]
+        elif isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names if private(a.name.split("."))]
+    return out
+
+
+def test_rclpy_implementation_is_imported_by_one_module_only():
+    """An import of rclpy's implementation under an alias (``... as _rclpy``) slips past the
+    attribute check above (``_rclpy.WaitSet`` reads a public name): only
+    RCLPY_PRIVATE_OWNER may make one."""
+    bad, owner = [], []
+    for path, _layer, tree in modules():
+        rel = path.relative_to(ROOT).as_posix()
+        found = private_rclpy_imports(tree)
+        if rel == RCLPY_PRIVATE_OWNER:
+            owner += found
+        else:
+            bad += [f"{rel}:{line}: {name}" for line, name in found]
+    assert not bad, "\n".join(bad)
+    assert owner, f"{RCLPY_PRIVATE_OWNER} no longer imports rclpy's implementation: update the test"
+
+
+def test_the_private_import_check_sees_aliases():
+    src = ("from rclpy.impl.implementation_singleton import rclpy_implementation as x\n"
+           "import rclpy._rclpy_pybind11 as y\nfrom rclpy import _rclpy_pybind11\n"
+           "from rclpy.node import Node\nimport rclpy\n")
+    assert [n for _, n in private_rclpy_imports(ast.parse(src))] == [
+        "rclpy.impl.implementation_singleton.rclpy_implementation", "rclpy._rclpy_pybind11",
+        "rclpy._rclpy_pybind11"]

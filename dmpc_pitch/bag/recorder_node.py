@@ -25,12 +25,11 @@ import sys
 import time
 from collections import deque
 
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
 from ..config.schema import RecorderParams
 from ..config.topics import LOOP_TOPICS
 from ..nodes.base import DescribedNode, run
 from ..nodes.msgs import message_class
+from ..nodes.spin import NATIVE_ERRORS, SubscriptionPoller
 from .errors import BagError
 from .qos import adapted, to_rosbags
 from .sequence import SequenceTracker
@@ -38,9 +37,6 @@ from .simclock import SimClockMap
 from .writer import create_unique, embedded_stamp_ns
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
-#: what rclpy's native calls raise on a handle that went bad (a crash seen once in the
-#: executor-based recorder was a SystemError): counted and logged, the recording goes on
-NATIVE_ERRORS = (_rclpy.InvalidHandle, _rclpy.RCLError, SystemError)
 SWITCH_S = 2.0           # old and new subscription side by side when the QoS is changed
 WAIT_S = 0.1             # longest sleep without data (chunk age, sim-time placing, graph)
 
@@ -92,7 +88,7 @@ class Recorder(DescribedNode):
         self.recent = {t: deque(maxlen=self.depth) for t in self.wanted}
         self._next_graph = 0.0
         self._started = time.monotonic()
-        self._ws, self._ws_subs = None, None      # wait set and the subscriptions it was made for
+        self.poller = SubscriptionPoller(self.context)
         self._check_graph()
         self.writer = create_unique(self.output_dir, p.prefix, compression=p.compression,   # last
                                     chunk_bytes=p.chunk_bytes, chunk_period_s=p.chunk_period_s,
@@ -154,24 +150,9 @@ class Recorder(DescribedNode):
         Only a way to sleep: ``drain`` takes from every subscription anyway, so if the
         wait set fails the recorder sleeps ``timeout_s`` instead (counted, logged).
         """
-        subs = [*self.subs.values(), *(s for _, _, s in self.retiring)]
-        if not subs:
-            time.sleep(timeout_s)
-            return
         try:
-            if self._ws_subs != subs:             # made anew when a subscription changes
-                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
-                self._ws_subs = subs
-            ws = self._ws
-            ws.clear_entities()
-            with self.context.handle:
-                for sub in subs:
-                    with sub.handle:
-                        ws.add_subscription(sub.handle)
-                ws.wait(int(timeout_s * 1e9))
-            ws.clear_entities()                   # no pointer to a subscription left behind
+            self.poller.wait([*self.subs.values(), *(s for _, _, s in self.retiring)], timeout_s)
         except Exception as exc:                  # only the sleep is lost (NATIVE_ERRORS, ...)
-            self._ws = self._ws_subs = None
             self._native_error("wait set", exc)
             time.sleep(timeout_s)
 
@@ -189,7 +170,7 @@ class Recorder(DescribedNode):
         if not due:
             return
         self.drain()
-        self._ws = self._ws_subs = None
+        self.poller.reset()
         for r in due:
             self.retiring.remove(r)
             last.pop(id(r[2]), None)

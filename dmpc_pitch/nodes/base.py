@@ -32,7 +32,7 @@ from ..timing.realtime import grid_time
 from ..timing.stats import NodeStats
 from . import ros_params
 from .sources import SourceRule
-from .spin import make_spinner
+from .spin import RCLError, make_spinner
 from .stop import stop_request
 
 
@@ -228,7 +228,6 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
     0.2 s of CPU, seconds under load) is needed any more.
     """
     from rclpy.exceptions import NameValidationException, ParameterException
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.signals import SignalHandlerOptions
 
     args = list(sys.argv if args is None else args)
@@ -254,7 +253,7 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
         except (ParameterError, ParameterException) as exc:
             print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
             return 2
-        except (ValueError, NameValidationException, _impl.RCLError, OSError) as exc:
+        except (ValueError, NameValidationException, RCLError, OSError) as exc:
             print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
             return 2
         work = getattr(node, "work", None)

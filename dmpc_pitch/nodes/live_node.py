@@ -44,7 +44,6 @@ import threading
 import time
 
 from foxglove.websocket import ServerListener
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..config.kinds import NODE_KINDS
@@ -52,13 +51,13 @@ from ..config.schema import LiveParams, entries
 from ..config.topics import LOOP_TOPICS, TOPICS
 from .base import DescribedNode, run
 from .msgs import message_class
+from .spin import NATIVE_ERRORS, SubscriptionPoller
 
 CLOCK = TOPICS["clock"].absolute
 DIAGNOSTICS = TOPICS["diagnostics"].absolute
 WAIT_S = 0.1                  # longest sleep of the main loop (subscription changes, graph)
 GRAPH_S = 1.0                 # how often topics of unknown type are looked up in the graph
 PARAM_TIMEOUT_S = 2.0         # a parameter service call from the panel
-NATIVE_ERRORS = (_rclpy.InvalidHandle, _rclpy.RCLError, SystemError)
 
 
 def ros2msg_schema(msgtype: str, typestore=None) -> bytes:
@@ -118,7 +117,7 @@ class LiveNode(DescribedNode):
         self.clock_sub = None
         self.sim_now_ns = 0
         self.native_errors = 0
-        self._ws, self._ws_subs = None, None
+        self.poller = SubscriptionPoller(self.context)
         self._next_graph = 0.0
         self.params = ParameterBridge(self, p.parameter_nodes)
         caps = [Capability.Parameters] if self.params.names else []
@@ -185,11 +184,11 @@ class LiveNode(DescribedNode):
             if want and sub is None:
                 self.subs[topic] = self.create_subscription(
                     message_class(self.topics[topic]), topic, _unused, self._qos(topic), raw=True)
-                self._ws = None
+                self.poller.reset()
             elif not want and sub is not None:
                 self.drain()
                 self.destroy_subscription(self.subs.pop(topic))
-                self._ws = None
+                self.poller.reset()
         if self.sim_time:
             need = bool(self.subs)
             if need and self.clock_sub is None and self.clock_topic not in self.subs:
@@ -197,34 +196,20 @@ class LiveNode(DescribedNode):
 
                 self.clock_sub = self.create_subscription(Clock, self.clock_topic, _unused,
                                                           self._qos(self.clock_topic), raw=True)
-                self._ws = None
+                self.poller.reset()
             elif not need and self.clock_sub is not None:
                 self.destroy_subscription(self.clock_sub)
-                self.clock_sub, self._ws = None, None
+                self.clock_sub = None
+                self.poller.reset()
 
     def _all_subs(self) -> list:
         return [*self.subs.values(), *([self.clock_sub] if self.clock_sub is not None else [])]
 
     def wait_for_data(self, timeout_s: float) -> None:
         """Sleep until a subscription holds a message, or ``timeout_s`` (only a way to sleep)."""
-        subs = self._all_subs()
-        if not subs:
-            time.sleep(timeout_s)
-            return
         try:
-            if self._ws is None or self._ws_subs != subs:
-                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
-                self._ws_subs = subs
-            ws = self._ws
-            ws.clear_entities()
-            with self.context.handle:
-                for sub in subs:
-                    with sub.handle:
-                        ws.add_subscription(sub.handle)
-                ws.wait(int(timeout_s * 1e9))
-            ws.clear_entities()
+            self.poller.wait(self._all_subs(), timeout_s)
         except NATIVE_ERRORS:
-            self._ws = None
             self.native_errors += 1
             time.sleep(timeout_s)
 

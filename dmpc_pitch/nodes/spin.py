@@ -13,17 +13,30 @@
 
 All three run the node's callbacks in this thread, one at a time, so the nodes need no
 locks; the choice changes only what the middleware costs.
+
+The nodes that take their messages themselves, with no executor (recorder, live), sleep
+on a ``SubscriptionPoller``: a wait set of their subscriptions only.
+
+This is the one module that uses rclpy's implementation module (the rcl wait set, its
+error types: ``NATIVE_ERRORS``); test/test_architecture.py checks that no other does.
 """
 
 from __future__ import annotations
 
 import inspect
+import time
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from ..config.schema import EXECUTORS
+
+#: what rcl raises when a call fails (a node that cannot start, ...)
+RCLError = _rclpy.RCLError
+#: what rclpy's native calls raise on a handle that went bad (a crash seen once in an
+#: executor-based recorder was a SystemError)
+NATIVE_ERRORS = (InvalidHandle, RCLError, SystemError)
 
 
 class WaitSetLoop:
@@ -137,6 +150,45 @@ class WaitSetLoop:
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         self._ws = None
         return True
+
+
+class SubscriptionPoller:
+    """Sleep until one of some (raw) subscriptions holds a message, or a timeout: one rcl
+    wait set of those subscriptions only, made anew when they change (or after ``reset``).
+
+    Only a way to sleep: the caller takes from its subscriptions itself. ``wait`` raises
+    what rclpy raises (``NATIVE_ERRORS``, ...); the wait set is then made anew next time.
+    """
+
+    def __init__(self, context):
+        self.context = context
+        self._ws = None
+        self._subs = None          # the subscriptions the wait set was made for
+
+    def reset(self) -> None:
+        """Make the wait set anew at the next wait."""
+        self._ws = self._subs = None
+
+    def wait(self, subs: list, timeout_s: float) -> None:
+        """Block until a subscription of ``subs`` has a message, or ``timeout_s`` (none: sleep)."""
+        if not subs:
+            time.sleep(timeout_s)
+            return
+        try:
+            if self._ws is None or self._subs != subs:
+                self._ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self.context.handle)
+                self._subs = subs
+            ws = self._ws
+            ws.clear_entities()
+            with self.context.handle:
+                for sub in subs:
+                    with sub.handle:
+                        ws.add_subscription(sub.handle)
+                ws.wait(int(timeout_s * 1e9))
+            ws.clear_entities()                   # no pointer to a subscription left behind
+        except Exception:
+            self.reset()
+            raise
 
 
 def takes_message_info(callback) -> bool:
