@@ -1,5 +1,5 @@
-# compensator tuned by `dmpc-pitch tune --out config --json out/tune/tuning.json --report docs/tuning_report.md --popsize 8 --maxiter 12` (docs/tuning.md).
-# Meets the requirements over 1005 runs of the uncertainty set: 1005 settled, worst 2 % settling 11.8 s, overshoot 0 %, min gain margin 3, phase 31 deg, delay 0.084 s.
+# compensator tuned by `dmpc-pitch tune --out config --json out/tune/tuning.json --report docs/tuning_report.md --popsize 8 --maxiter 30` (docs/tuning.md).
+# Meets the requirements over 1005 runs of the uncertainty set: 1005 settled, worst 2 % settling 11.7 s, overshoot 0 %, min gain margin 2.96, phase 30.4 deg, delay 0.0825 s.
 # Use: dmpc-pitch run --config <this>; ros2 run dmpc_pitch <node> --ros-args --params-file <this>
 /**:
   ros__parameters:
@@ -13,8 +13,10 @@ plant:
     duration_s: 0.0
     wait_subscribers: 0
     wait_timeout_s: 10.0
+    wait_fins_s: 10.0
     clock_every_step: false
     progress_s: 1.0
+    coast_s: 0.0
     ne: 2.8284271247461903
     l_m: 3.386
     m_kg: 260.0
@@ -36,6 +38,28 @@ plant:
     nonlinear.thrust: trim
     nonlinear.alpha_q_sign: '+'
     nonlinear.max_substep_s: 0.001
+    profile.enabled: false
+    profile.time_s:
+    - 0.0
+    - 6.0
+    - 30.0
+    - 50.0
+    - 70.0
+    - 100.0
+    profile.airspeed_m_s:
+    - 45.0
+    - 150.0
+    - 105.0
+    - 70.0
+    - 62.0
+    - 68.0
+    profile.altitude_m:
+    - 50.0
+    - 600.0
+    - 2500.0
+    - 3400.0
+    - 3000.0
+    - 1000.0
 actuator:
   ros__parameters:
     omega_rad_s: 87.96459430051421
@@ -56,10 +80,10 @@ sensor:
 compensator:
   ros__parameters:
     limit_rad: 0.05
-    Kp: -0.734588
-    Kr: -0.336369
-    omega_f_rad_s: 200.773
-    zeta_f: 0.356421
+    Kp: -0.746457
+    Kr: -0.334127
+    omega_f_rad_s: 220.378
+    zeta_f: 0.481869
     discretization: tustin
     telemetry.pitch_axis: -y
     telemetry.pitch_source: imu
@@ -79,10 +103,26 @@ compensator:
     safety.ref_rate_max_rad_s: 20.0
     safety.watchdog_periods: 10
     safety.startup_timeout_s: 1.0
+    safety.takeover_wait_s: 0.5
     safety.safe_command_rad: 0.0
     safety.recovery_slew_rad_s: 0.5
     safety.saturation_warn_s: 5.0
     safety.diagnostics_period_s: 1.0
+    schedule.enabled: false
+    schedule.method: table
+    schedule.airspeed_min_m_s: 30.0
+    schedule.airspeed_max_m_s: 250.0
+    schedule.density_min_kg_m3: 0.3
+    schedule.density_max_kg_m3: 1.4
+    schedule.airspeed_points: 25
+    schedule.density_points: 13
+    schedule.stale_s: 0.1
+    schedule.fallback_s: 1.0
+    schedule.max_log_rate_per_s: 2.0
+    schedule.reference_airspeed_m_s: 75.0
+    schedule.reference_density_kg_m3: 1.225
+    schedule.scale_min: 0.2
+    schedule.scale_max: 5.0
 reference:
   ros__parameters:
     kind: step
@@ -90,3 +130,5 @@ reference:
     start_s: 0.0
     period_s: 20.0
     duration_s: 50.0
+    start_on: imu
+    start_timeout_s: 10.0

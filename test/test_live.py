@@ -128,7 +128,14 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
                     "300 Imu samples and a diagnostics report")
 
         # parameters: the run-time ones of the running controller, through its own checks
-        assert client.get_parameters([]) == [dict(name="/controller.Tr_s", type="float64", value=7.0)]
+        panel = client.get_parameters([])
+        assert dict(name="/controller.Tr_s", type="float64", value=7.0) in panel
+        assert dict(name="/controller.estimator", type="string", value="off") in panel
+        # every run-time parameter of the controller is in the panel, and only those
+        from dmpc_pitch.config.schema import entries
+
+        runtime = {f"/controller.{n}" for n, e in entries("controller").items() if e.runtime}
+        assert {p["name"] for p in panel} == runtime
         refused = client.set_parameters([dict(name="/controller.Tr_s", value=-1.0, type="float64")])
         assert refused == [dict(name="/controller.Tr_s", type="float64", value=7.0)]
         status = client.wait_text("status")

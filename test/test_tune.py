@@ -169,6 +169,23 @@ def test_dmpc_space_turns_the_filter_off_below_Ts():
     assert space.params(hi)["model_error_filter_s"] == pytest.approx(5.0)
 
 
+def test_dmpc_space_turns_the_estimator_off_below_its_range_and_on_within_it():
+    space = space_of("dmpc", SearchParams(), BASE.Ts_s)
+    lo, hi = np.array(space.bounds).T
+    off, on = space.params(lo), space.params(hi)
+    assert off["estimator_omega_rad_s"] == 0.0
+    assert on["estimator_omega_rad_s"] == pytest.approx(30.0) and on["estimator_zeta"] == pytest.approx(1.5)
+    assert design_scenario(BASE, "dmpc", dict(base_params(BASE, "dmpc"), **off)).dmpc.estimator == "off"
+    sc = design_scenario(BASE, "dmpc", dict(base_params(BASE, "dmpc"), estimator_omega_rad_s=3.0,
+                                            estimator_zeta=0.8))
+    assert (sc.dmpc.estimator, sc.dmpc.estimator_omega_rad_s, sc.dmpc.estimator_zeta) == ("poles", 3.0, 0.8)
+    assert sc.law().design.estimator is not None
+    # a vector round trip keeps the estimator's values
+    p = space.params(space.vector(dict(base_params(BASE, "dmpc"), estimator_omega_rad_s=3.0,
+                                       estimator_zeta=0.8)))
+    assert p["estimator_omega_rad_s"] == pytest.approx(3.0) and p["estimator_zeta"] == pytest.approx(0.8)
+
+
 def test_chunks_split_the_same_runs_whatever_their_size():
     s = sample_set(UncertaintyParams(samples=5))
     rockets, acts = plants(s, BASE.rocket, BASE.actuator, BASE.timing.dt_s)
@@ -226,10 +243,16 @@ def test_tune_writes_params_files_the_loop_takes_and_a_report(tmp_path, capsys):
     from dmpc_pitch.config.build import scenario_from_configs
     from dmpc_pitch.config.loading import loop_configs
 
-    rc, out = _run_cli(["--in-process", "--out", str(tmp_path), *TINY], capsys)
+    rc, out = _run_cli(["--in-process", "--out", str(tmp_path), *TINY,
+                        "--compare", "dmpc_tuned_no_estimator.yaml"],
+                       capsys)
     assert rc in (0, 1), out.err
     assert "generation 1/1" in out.out and "verified on 9 runs" in out.out
     data = __import__("json").loads((tmp_path / "tuning.json").read_text())
+    # the --compare design: its own parameters, on the whole set, in the JSON and the report
+    compared = data["results"]["dmpc"]["compared"]["dmpc_tuned_no_estimator.yaml"]
+    assert compared["params"]["H"] == 12 and compared["params"]["estimator_omega_rad_s"] == 0.0
+    assert compared["summary"]["runs"] == 9 and data["results"]["compensator"]["compared"] == {}
     for kind, node in (("dmpc", "controller"), ("compensator", "compensator")):
         path = tmp_path / f"{kind}_tuned.yaml"
         doc = yaml.safe_load(path.read_text())
@@ -247,6 +270,7 @@ def test_tune_writes_params_files_the_loop_takes_and_a_report(tmp_path, capsys):
     for heading in ("## Designs over the whole set", "## Speed against robustness",
                     "## The paper's claims under fair tuning of both", "## How to re-run"):
         assert heading in report
+    assert "| dmpc, dmpc_tuned_no_estimator.yaml |" in report
     assert (tmp_path / "figures" / "tuning_pareto.png").stat().st_size > 1000
     assert (tmp_path / "figures" / "tuning_responses.png").stat().st_size > 1000
 
@@ -264,6 +288,7 @@ def _g0_zero_config(tmp_path) -> str:
     (["--rho-factor", "1.0", "1.8"], r"rho_kg_m3 = 2.2"),
     (["--H", "0", "5"], "SearchParams.H"),
     (["--config", "no_such_file.yaml"], "no_such_file"),
+    (["--compare", "corner_a0.6_d0.6.yaml"], "--compare corner_a0.6_d0.6.yaml: expected a params file"),
     (["--controller", "dmpc", "--param-that-is-not"], None),
     (["--scheduler", "notaurl"], r"--scheduler 'notaurl': expected a Dask scheduler address tcp://HOST:PORT"),
     (["--scheduler", "tcp://127.0.0.1"], r"--scheduler 'tcp://127.0.0.1': expected"),

@@ -62,6 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(layered on <controller>_nominal.yaml; a bare name is looked up in config/)")
     parser.add_argument("--controller", choices=(*KINDS, "both"), default="both",
                         help="which controller to tune (default both)")
+    parser.add_argument("--compare", action="append", default=[], metavar="FILE",
+                        help="a params file whose design (its controller section) is verified on the "
+                             "whole set and shown beside the tuned one (repeatable)")
     parser.add_argument("--out", default="out/tune", metavar="DIR",
                         help="where the tuned params files and tuning.json go (default out/tune)")
     parser.add_argument("--report", default=None, metavar="FILE.md",
@@ -196,6 +199,7 @@ def run(args) -> int:
         bases = {k: base_scenario(files[k], k) for k in kinds}
         for k in kinds:
             check_inputs(bases[k], (k,), unc, req, sp)
+        compare = compare_designs(args.compare, kinds)
         if args.scheduler is not None:
             check_scheduler_address(args.scheduler)
     except (ParameterError, FileNotFoundError, ValueError) as exc:
@@ -209,7 +213,7 @@ def run(args) -> int:
         with quiet_on_sigint():
             pool = open_pool(args.scheduler, args.workers, args.in_process)
             progress(f"pool: {pool.description}")
-            status = _tune_all(pool, kinds, bases, unc, req, sp, progress, results)
+            status = _tune_all(pool, kinds, bases, unc, req, sp, progress, results, compare)
     except KeyboardInterrupt:
         status = 130
         progress("interrupted: writing what was found so far")
@@ -237,7 +241,30 @@ def run(args) -> int:
                   status, progress)
 
 
-def _tune_all(pool, kinds, bases, unc, req, sp, progress, results) -> int:
+def compare_designs(paths: list[str], kinds) -> dict[str, list[tuple[str, dict]]]:
+    """kind -> [(file name, design parameters)] of the ``--compare`` files: each names the
+    controller whose section it has (ParameterError for a file that configures none of ``kinds``)."""
+    import yaml
+
+    from ..config.kinds import CONTROLLER_NODE
+    from ..config.paths import resolve_config
+    from .search import base_params
+
+    out: dict[str, list[tuple[str, dict]]] = {}
+    for p in paths:
+        path = resolve_config(p)
+        doc = yaml.safe_load(path.read_text()) or {}
+        found = [k for k in kinds if CONTROLLER_NODE[k] in doc]
+        if not found:
+            raise ParameterError(f"--compare {p}: expected a params file with a section for "
+                                 + " or ".join(CONTROLLER_NODE[k] for k in kinds))
+        for k in found:
+            sc = base_scenario(loop_files([str(path)], k), k)
+            out.setdefault(k, []).append((path.name, base_params(sc, k)))
+    return out
+
+
+def _tune_all(pool, kinds, bases, unc, req, sp, progress, results, compare=None) -> int:
     from .search import base_params, make_problem, tune_controller, verify
     from .uncertainty import sample_set
 
@@ -249,7 +276,12 @@ def _tune_all(pool, kinds, bases, unc, req, sp, progress, results) -> int:
         progress(f"{k}: the files' design on the whole set ({len(full_set)} runs x {duration:g} s)")
         full = make_problem(base, k, full_set, duration, req, sp.chunk_runs)
         paper, paper_table = verify(pool, full, base_params(base, k), stage="files")
-        results[k] = dict(base=base, paper=paper, paper_table=paper_table, history=None)
+        results[k] = dict(base=base, paper=paper, paper_table=paper_table, history=None, compare=[])
+        for name, params in (compare or {}).get(k, []):
+            ev, _ = verify(pool, full, params, stage="compare")
+            results[k]["compare"].append((name, ev))
+            progress(f"{k}: {name} on the whole set: {'feasible' if ev.feasible else 'NOT feasible'}, "
+                     f"worst settling {ev.summary.worst_settling_s:.2f} s")
         h = tune_controller(pool, base, k, unc, req, sp, duration, progress, full_set=full_set)
         results[k]["history"] = h
         ok = h.chosen is not None and h.chosen.feasible and h.chosen.stage == "verify"
@@ -292,6 +324,7 @@ def _write(args, files, results, unc, req, sp, out, report_path, pool, wall_s, s
                     chosen=r["history"].chosen.as_dict() if r["history"] and r["history"].chosen else None,
                     evaluations=[e.as_dict() for e in r["history"].evaluations] if r["history"] else [],
                     verified=[e.as_dict() for e in r["history"].verified] if r["history"] else [],
+                    compared={name: e.as_dict() for name, e in r.get("compare", [])},
                     interrupted=bool(r["history"].interrupted) if r["history"] else True)
             for k, r in results.items()}
     json_path = Path(args.json) if args.json else out / "tuning.json"

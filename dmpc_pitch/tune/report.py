@@ -200,23 +200,24 @@ def _slow_section(results) -> list[str]:
         return []
     r = results["dmpc"]
     L = ["## What limits the DMPC's speed", "",
-         "Eq. (19) runs the DMPC's internal models on the input alone, so their poles, among them "
-         "the lightly damped short-period pole of the design model, are poles of the closed loop "
-         "whatever the plant (an internal-model controller does not damp the body mode: "
-         "docs/paper_reproduction.md section 8). A transient excited in that mode decays as "
+         "Eq. (19) runs the DMPC's internal models on the input alone, so under a plant/model "
+         "mismatch the loop's slowest poles are the design model's lightly damped short-period "
+         "pair, moved by the mismatch (an internal-model controller does not damp the body mode: "
+         "docs/paper_reproduction.md section 8). A transient excited in such a mode decays as "
          "exp(-sigma t); to fall from a fraction A of the step to the 2 % band takes ln(A / 0.02) / "
          "sigma. The estimator (core/estimator.py, docs/dmpc.md) corrects the models from the "
-         "measured rate, which replaces those poles by its own under a mismatch. The slowest "
-         "closed-loop pole at the nominal point and the corners (linearized, "
-         "no fin limit), next to the design model's and the plant's short-period poles "
+         "measured rate, which moves those poles (the rows of a design with the estimator). The slowest "
+         "closed-loop pole that the loop's responses contain (linearized, no fin limit; "
+         "`analysis.margins.excited_poles`: the realization also holds the model's own pair in a "
+         "mode nothing excites) at the nominal point and the corners, next to the design model's "
+         "and the plant's short-period poles "
          "(s = -sigma +- j w):", "",
          "| design | point | slowest pole: sigma [1/s], w [rad/s] | design model: sigma, w | "
          "plant body: sigma, w | 2 % time of exp(-sigma t) from 100 % [s] |",
          "| --- | --- | --- | --- | --- | --- |"]
     h = r["history"]
     for label, params in (("files'", r["paper"].params),
-                          ("tuned, estimator off", h.without_estimator.params
-                           if h and h.without_estimator else None),
+                          *((name, c.params) for name, c in r.get("compare", [])),
                           ("tuned", h.chosen.params if h and h.chosen else None)):
         if params is None:
             continue
@@ -239,7 +240,9 @@ def side_by_side(results) -> list[str]:
         h = r["history"]
         rows.append((f"{k}, files' design", r["paper"]))
         if h is not None and h.without_estimator is not None:
-            rows.append((f"{k}, tuned, estimator off", h.without_estimator))
+            rows.append((f"{k}, tuned, estimator off (the same search)", h.without_estimator))
+        for name, e in r.get("compare", []):
+            rows.append((f"{k}, {name}", e))
         if h is not None and h.chosen is not None:
             on = k == "dmpc" and h.chosen.params.get("estimator_omega_rad_s", 0.0) > 0
             rows.append((f"{k}, tuned" + (", estimator on" if on else ""), h.chosen))
@@ -335,6 +338,8 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
                           f"{k}, tuned (search set only: not verified, interrupted)", h.chosen))
         if h is not None and h.without_estimator is not None:
             L.append(_row(f"{k}, tuned, estimator off", h.without_estimator))
+        for name, e in r.get("compare", []):
+            L.append(_row(f"{k}, {name}", e))
     L.append("")
     for k, r in results.items():
         h = r["history"]
@@ -350,6 +355,9 @@ def write_report(path, results, unc, req, sp, command: str, pool_text: str, wall
                   if h.interrupted and h.evaluations else f"in {h.rounds_done} round(s)")
         L.append(f"- {k}, tuned: {_params_text(k, e.params)}: {verdict}. {len(h.evaluations)} designs "
                  f"evaluated {rounds}, {h.wall_s:.0f} s.")
+        for name, c in r.get("compare", []):
+            L.append(f"- {k}, {name} (`--compare`): {_params_text(k, c.params)}: "
+                     + ("meets every requirement" if c.feasible else "does NOT meet the requirements") + ".")
         if h.without_estimator is not None:
             w = h.without_estimator
             L.append(f"- {k}, tuned, estimator off (the same search's best design without the estimator, "
