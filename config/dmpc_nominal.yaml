@@ -89,7 +89,7 @@ controller:
     model_delay_s: 0.015
     realization: companion
     model_error_filter_s: 0.0
-    estimator: 'off'
+    estimator: none
     estimator_omega_rad_s: 20.0
     estimator_zeta: 0.7
     estimator_ratio_s2: 100.0

@@ -175,7 +175,7 @@ def test_dmpc_space_turns_the_estimator_off_below_its_range_and_on_within_it():
     off, on = space.params(lo), space.params(hi)
     assert off["estimator_omega_rad_s"] == 0.0
     assert on["estimator_omega_rad_s"] == pytest.approx(30.0) and on["estimator_zeta"] == pytest.approx(1.5)
-    assert design_scenario(BASE, "dmpc", dict(base_params(BASE, "dmpc"), **off)).dmpc.estimator == "off"
+    assert design_scenario(BASE, "dmpc", dict(base_params(BASE, "dmpc"), **off)).dmpc.estimator == "none"
     sc = design_scenario(BASE, "dmpc", dict(base_params(BASE, "dmpc"), estimator_omega_rad_s=3.0,
                                             estimator_zeta=0.8))
     assert (sc.dmpc.estimator, sc.dmpc.estimator_omega_rad_s, sc.dmpc.estimator_zeta) == ("poles", 3.0, 0.8)

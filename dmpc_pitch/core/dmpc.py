@@ -40,7 +40,7 @@ satisfies
 (because ym2(k) = ym2(k-1) + K Ts u(k-1)), and yp0(k) = ym1(k) + s(k); ym2 - ym2_d is the
 finite window above. So the filter adds one stable state (pole af) to the linear form.
 
-Estimator (not in the paper; ``DMPCParams.estimator``, 'off' = the paper's law): the
+Estimator (not in the paper; ``DMPCParams.estimator``, 'none' = the paper's law): the
 models' states are corrected each tick from the measured pitch rate before eq. (19)-(20)
 (``core.estimator``: equations, gain design, the offset-free argument). It changes the
 linear form's matrices, not its state, and works with or without the model-error filter.
@@ -193,7 +193,7 @@ def estimator_changed(old: DMPCParams, new: DMPCParams) -> bool:
 
 
 def with_estimator(d: DMPCDesign, p: DMPCParams) -> DMPCDesign:
-    """The design with the estimator of ``p`` (``core.estimator``; 'off': none)."""
+    """The design with the estimator of ``p`` (``core.estimator``; 'none': no estimator)."""
     try:
         est = design_estimator(p.estimator, Ac=d.Ac, Bc=d.Bc, Cc=d.Cd, K=d.K, Ad=d.Ad,
                                Bw=d.Bd_old + d.Bd_new, Am1=d.Am1, Cm1=d.Cm1, Ts_s=d.Ts_s,
@@ -303,7 +303,7 @@ class DMPC(LinearLaw):
 
     ``limit_rad`` is the fin limit; the internal models see the limited (and, through
     ``applied``, the actually applied) input. The rate input is used by the estimator
-    only (off: not at all). ``params``
+    only (none: not at all). ``params``
     (the tuning the design came from) is needed for run-time retuning of Tr.
     """
 

@@ -56,7 +56,7 @@ import scipy.linalg
 from .linear_law import LinearForm
 
 #: estimator modes of ``DMPCParams.estimator``
-MODES = ("off", "poles", "kalman")
+MODES = ("none", "poles", "kalman")       # not 'off': YAML (and so rcl) reads off as false
 #: the DMPCParams fields the estimator is designed from (all of them run-time)
 PARAM_FIELDS = ("estimator", "estimator_omega_rad_s", "estimator_zeta", "estimator_ratio_s2")
 
@@ -141,8 +141,8 @@ def kalman_gain(Ad: np.ndarray, Bw: np.ndarray, Cq: np.ndarray, ratio_s2: float)
 def design_estimator(mode: str, *, Ac, Bc, Cc, K: float, Ad, Bw, Am1, Cm1, Ts_s: float, tau_s: float,
                      omega_rad_s: float = 20.0, zeta: float = 0.7, ratio_s2: float = 100.0
                      ) -> EstimatorDesign | None:
-    """The estimator of ``mode`` for the model parts of a DMPC design (None for 'off')."""
-    if mode == "off":
+    """The estimator of ``mode`` for the model parts of a DMPC design (None for 'none')."""
+    if mode == "none":
         return None
     Ac, Bc, Cc = np.asarray(Ac, float), np.asarray(Bc, float).reshape(-1), np.asarray(Cc, float).reshape(-1)
     Cq = Cc @ Ac

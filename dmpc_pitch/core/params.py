@@ -303,10 +303,10 @@ class DMPCParams(Params):
     model_error_filter_s: float = spec(0.0, "s", "not in paper (core/dmpc.py, IMC robustness filter)",
                                        "time constant Tf of a first-order low-pass on the model error "
                                        "yp - ym_d of eq. (19) (0: off, the paper's law)", lo=0.0, hi=100.0)
-    estimator: str = spec("off", "", "not in paper (core/estimator.py, docs/dmpc.md)",
-                          "correct the internal models from the measured pitch rate: 'off' (the "
+    estimator: str = spec("none", "", "not in paper (core/estimator.py, docs/dmpc.md)",
+                          "correct the internal models from the measured pitch rate: 'none' (the "
                           "paper's law), 'poles' (placed estimator poles) or 'kalman' (steady-state "
-                          "Kalman gain)", choices=("off", "poles", "kalman"), runtime=True)
+                          "Kalman gain)", choices=("none", "poles", "kalman"), runtime=True)
     estimator_omega_rad_s: float = spec(20.0, "rad/s", "not in paper (core/estimator.py)",
                                         "natural frequency of the estimator's poles (estimator: poles)",
                                         lo=0.0, lo_open=True, hi=1000.0, runtime=True)

@@ -208,7 +208,7 @@ def estimator_fields(params: dict) -> dict:
     """The DMPCParams estimator fields of a design's parameters (omega 0: off)."""
     we = float(params.get("estimator_omega_rad_s", 0.0))
     if we <= 0.0:
-        return dict(estimator="off")
+        return dict(estimator="none")
     return dict(estimator="poles", estimator_omega_rad_s=we, estimator_zeta=float(params["estimator_zeta"]))
 
 
@@ -404,9 +404,9 @@ def tune_controller(pool, base: Scenario, kind: str, unc: UncertaintyParams, req
         if cands:
             history.chosen = min(cands, key=lambda e: e.score)
     if kind == "dmpc" and not history.interrupted and history.chosen is not None \
-            and estimator_fields(history.chosen.params)["estimator"] != "off":
+            and estimator_fields(history.chosen.params)["estimator"] != "none":
         off = [e for e in history.evaluations if e.round == history.rounds_done and e.stage == "search"
-               and estimator_fields(e.params)["estimator"] == "off"]
+               and estimator_fields(e.params)["estimator"] == "none"]
         if off:             # the same search's best without the estimator, for the comparison
             best_off = min(off, key=lambda e: e.score)
             history.without_estimator, _ = verify(pool, full, best_off.params)
