@@ -1,4 +1,4 @@
-# dmpc tuned by `dmpc-pitch tune --out config --json out/tune/tuning.json --report docs/tuning_report.md --popsize 8 --maxiter 30` (docs/tuning.md).
+# dmpc tuned by `dmpc-pitch tune --out config --json out/tune/tuning.json --report docs/tuning_report.md --popsize 8 --maxiter 30 --compare config/dmpc_tuned_no_estimator.yaml` (docs/tuning.md).
 # Meets the requirements over 1005 runs of the uncertainty set: 1005 settled, worst 2 % settling 5.26 s, overshoot 3.73 %, min gain margin 2.62, phase 30.1 deg, delay 0.0753 s.
 # Use: dmpc-pitch run --config <this>; ros2 run dmpc_pitch <node> --ros-args --params-file <this>
 /**:
@@ -73,6 +73,10 @@ sensor:
     omega_rad_s: 169.64600329384882
     zeta: 0.5
     tau_s: 0.0085
+    rate_noise_density: 0.0
+    rate_bias_rad_s: 0.0
+    pitch_noise_rad: 0.0
+    noise_seed: 1
     imu_rate_hz: 100.0
     frame_id: imu_link
     angular_velocity_variance: 3.0e-06
