@@ -169,3 +169,24 @@ def test_estimator_parameters_are_checked():
         DMPCParams(estimator="luenberger")
     with pytest.raises(ParameterError, match="estimator_zeta"):
         DMPCParams(estimator_zeta=0.0)
+
+
+def test_a_scheduled_dmpc_carries_the_estimator():
+    """At the flight condition it was designed for, the scheduled DMPC with the estimator is
+    the fixed one (the table holds the estimator's form at every node)."""
+    from dmpc_pitch.core.laws import build_law
+    from dmpc_pitch.core.scheduling import ScheduleParams, build_scheduled_law
+
+    p = DMPCParams(Tr_s=0.5, H=3, estimator="poles", estimator_omega_rad_s=3.0)
+    law = build_scheduled_law("dmpc", TS, 0.05, ScheduleParams(enabled=True), design_rocket=ROCKET, dmpc=p)
+    fixed = build_law("dmpc", TS, 0.05, design_rocket=ROCKET, dmpc=p)
+    plain = build_law("dmpc", TS, 0.05, design_rocket=ROCKET, dmpc=p.replace(estimator="none"))
+    diff_fixed = diff_plain = 0.0
+    for k, (w, y, q) in enumerate(_inputs(300)):
+        t = k * 10_000_000
+        law.flight.airspeed(t, ROCKET.u_m_s)
+        law.flight.density(t, ROCKET.rho_kg_m3)
+        u = law.step(t, w, y, q)
+        diff_fixed = max(diff_fixed, abs(u - fixed.step(t, w, y, q)))
+        diff_plain = max(diff_plain, abs(u - plain.step(t, w, y, q)))
+    assert diff_fixed < 1e-10 and diff_plain > 1e-4
