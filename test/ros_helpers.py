@@ -26,6 +26,7 @@ import fcntl
 import os
 import random
 import re
+import signal
 import subprocess
 import tempfile
 import threading
@@ -138,9 +139,16 @@ class Procs:
         raise AssertionError(f"{name}: no line matching {pattern!r}; output:\n{self.output(name)}")
 
     def wait_exit(self, name: str, timeout: float) -> int:
+        popen = self.group.procs[name].popen
         try:
-            return self.group.procs[name].popen.wait(timeout)
+            return popen.wait(timeout)
         except subprocess.TimeoutExpired:
+            # where it is: the node prints every thread's stack on SIGUSR1 (nodes/entry.py)
+            try:
+                os.kill(popen.pid, signal.SIGUSR1)
+                self.wait_line(name, r"most recent call first", timeout=10.0)
+            except (OSError, AssertionError):
+                pass
             raise AssertionError(f"{name} still running after {timeout} s; output:\n"
                                  f"{self.output(name)}") from None
 

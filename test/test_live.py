@@ -130,7 +130,7 @@ def test_client_subscribes_and_decodes_imu_float64_and_diagnostics_and_sets_para
         # parameters: the run-time ones of the running controller, through its own checks
         panel = client.get_parameters([])
         assert dict(name="/controller.Tr_s", type="float64", value=7.0) in panel
-        assert dict(name="/controller.estimator", type="string", value="none") in panel
+        assert dict(name="/controller.estimator", value="none") in panel        # a string: no type
         # every run-time parameter of the controller is in the panel, and only those
         from dmpc_pitch.config.schema import entries
 

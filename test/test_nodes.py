@@ -80,7 +80,8 @@ def test_validation_names_the_ros_parameter(node, values, pattern):
 
 def test_runtime_fields_are_the_specs_runtime_ones():
     rt = {n: sorted(k for k, e in schema.entries(n).items() if e.runtime) for n in schema.NODES}
-    assert rt["controller"] == ["Tr_s"]
+    assert rt["controller"] == ["Tr_s", "estimator", "estimator_omega_rad_s", "estimator_ratio_s2",
+                                "estimator_zeta"]
     assert rt["compensator"] == ["Kp", "Kr"]
     assert all(not v for n, v in rt.items() if n not in ("controller", "compensator"))
 
@@ -451,6 +452,7 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
     from dmpc_pitch.nodes import base
 
     monkeypatch.setattr(base, "MIDDLEWARE_TEARDOWN_S", 0.05)
+    monkeypatch.setattr(base, "MIDDLEWARE_MIN_S", 0.01)
     release, calls = threading.Event(), []
 
     class Stuck:
@@ -465,7 +467,7 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
         def shutdown(self):
             calls.append("shutdown")
 
-    base._teardown(Stuck(), Spinner(), "plant")
+    assert base._teardown(Stuck(), Spinner(), "plant") is False          # the C streams are left alone
     release.set()
     err = capfd.readouterr().err
     assert calls == ["close", "shutdown", "destroy_node"]
@@ -478,6 +480,6 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
         def destroy_node(self):
             calls.append("destroy_node")
 
-    base._teardown(Quick(), Spinner(), "plant")
+    assert base._teardown(Quick(), Spinner(), "plant") is True
     assert calls == ["close", "shutdown", "destroy_node"]
     assert capfd.readouterr().err == ""

@@ -178,6 +178,8 @@ def _one_line(exc: BaseException) -> str:
 TEARDOWN_LIMIT_S = 4.0
 #: the middleware's part of the teardown is waited for this long [s] (``_teardown``)
 MIDDLEWARE_TEARDOWN_S = 3.0
+#: ... and at least this long [s], whatever this package's part took
+MIDDLEWARE_MIN_S = 0.5
 #: how that line starts (tests look for it)
 MIDDLEWARE_TEARDOWN_LINE = "teardown: the middleware did not destroy the node within"
 #: how often a node looks at who publishes its inputs [s] (nodes.sources)
@@ -269,19 +271,21 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
             code = node.exit_code
     finally:
         stop.release()
-        _teardown(node, spinner, kind)
+        clean = _teardown(node, spinner, kind)
     if exit_process:
-        _exit(code)
+        _exit(code, c_streams=clean)
     return code
 
 
-def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> None:
+def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> bool:
     """In order. This package's part (``close``, the spinner's ``shutdown``) is bounded by
     TEARDOWN_LIMIT_S: past it, a traceback of every thread and status 1. The middleware's
     part (``destroy_node``, the context) runs in a thread of its own, waited for up to
-    MIDDLEWARE_TEARDOWN_S: past it the node says so in one line and ends with its status
+    MIDDLEWARE_TEARDOWN_S and what remains of TEARDOWN_LIMIT_S (at least MIDDLEWARE_MIN_S):
+    past it the node says so in one line and ends with its status
     (the wait was seen inside rcl's node finalization, once in many runs, when every node of
     a loop left at once; the node's endpoints then leave the graph when their lease ends)."""
+    t0 = time.monotonic()
     faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
     try:
         if node is not None:
@@ -291,6 +295,8 @@ def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> None:
     finally:
         faulthandler.cancel_dump_traceback_later()
     done = threading.Event()
+    # one budget for both parts: the whole teardown ends within the launcher's SIGINT wait
+    wait_s = max(MIDDLEWARE_MIN_S, min(MIDDLEWARE_TEARDOWN_S, TEARDOWN_LIMIT_S - (time.monotonic() - t0)))
 
     def middleware() -> None:
         try:
@@ -301,14 +307,18 @@ def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> None:
             done.set()
 
     threading.Thread(target=middleware, name="teardown", daemon=True).start()
-    if not done.wait(MIDDLEWARE_TEARDOWN_S):
-        print(f"[WARN] [{kind}]: {MIDDLEWARE_TEARDOWN_LINE} {MIDDLEWARE_TEARDOWN_S:g} s "
+    if not done.wait(wait_s):
+        print(f"[WARN] [{kind}]: {MIDDLEWARE_TEARDOWN_LINE} {wait_s:.2g} s "
               "(rcl node finalization); ending without it: its endpoints leave the graph when "
-              "their DDS lease ends", file=sys.stderr)
+              "their DDS lease ends", file=sys.stderr, flush=True)
+        return False
+    return True
 
 
-def _exit(code: int) -> None:
-    """End the process now: flush Python's and C's output buffers, then ``os._exit``."""
+def _exit(code: int, c_streams: bool = True) -> None:
+    """End the process now: flush Python's and C's output buffers, then ``os._exit``.
+    ``c_streams=False`` leaves C's alone (a thread stuck in the middleware may hold a stdio
+    lock that fflush would wait for)."""
     import ctypes
     import os
 
@@ -317,5 +327,6 @@ def _exit(code: int) -> None:
             f.flush()
         except (OSError, ValueError):
             pass
-    ctypes.CDLL(None).fflush(None)
+    if c_streams:
+        ctypes.CDLL(None).fflush(None)
     os._exit(code)

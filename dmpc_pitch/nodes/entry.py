@@ -9,7 +9,9 @@ before anything starts. ``python -m dmpc_pitch.nodes.entry <kind> [args]`` does 
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
+import signal
 import sys
 from pathlib import Path
 
@@ -26,6 +28,9 @@ def main() -> int:
               f"(expected one of {', '.join(NODE_KINDS)})", file=sys.stderr)
         return 2
     stop = stop_request()
+    # SIGUSR1 prints every thread's stack and the node runs on: a process that does not
+    # stop can be asked where it is (the tests do, before they give up on it)
+    faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     module = importlib.import_module(NODE_KINDS[kind].module)
     if stop.requested:
         return 0
