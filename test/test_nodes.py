@@ -342,6 +342,11 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
             ("compensator", "Kp", -2.0, True, r""),
             ("controller", "Tr_s", 3, True, r""),           # an integer, as people type it: 3.0
             ("controller", "Tr_s", 2.0, True, r""),
+            ("controller", "estimator", "luenberger", False, r"estimator = 'luenberger': expected one of"),
+            ("controller", "estimator", False, False, r"[Ww]rong parameter type"),    # what 'off' reads as
+            ("controller", "estimator_zeta", 0.0, False, r"estimator_zeta = 0\.0: expected"),
+            ("controller", "estimator", "poles", True, r""),
+            ("controller", "estimator_omega_rad_s", 5.0, True, r""),
         ]
         for target, name, value, ok, reason in cases:
             results, values = _set(node, executor, target, [Parameter(name, value=value)])
@@ -353,6 +358,8 @@ def test_run_time_parameter_changes(procs):  # noqa: F811
             else:
                 assert now != value, (name, now)          # refused: nothing changed
         procs.wait_line("controller", r"redesigned at run time.*Tr = 2 s.*Kd = ", 30.0)
+        # the estimator on, then moved to 5 rad/s (zeta 0.7): its poles in the log
+        procs.wait_line("controller", r"redesigned at run time.*estimator poles, poles s = -3\.5", 30.0)
         procs.wait_line("compensator", r"retuned at run time: Kp = -2", 30.0)
     finally:
         executor.shutdown()

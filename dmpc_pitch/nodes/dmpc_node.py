@@ -4,11 +4,13 @@ The gains are computed at start-up from the model parameters (``model.*``: the r
 DMPC is designed on, Sec. 3.1) and logged (Kd, Kxm1, g0); ``explicit_gains`` replaces
 Kd and Kxm1 by given values. At run time ``Tr_s`` may change: Kd is recomputed
 (eq. (20)) and the internal model states are kept, so the law continues from where it
-is (no reset, no bump from the models).
+is (no reset, no bump from the models). So may the estimator (``estimator``,
+``estimator_*``, core/estimator.py): its gains are redesigned, the states kept.
 """
 
 from __future__ import annotations
 
+import cmath
 import sys
 
 from ..config.schema import ExplicitGainsParams, NodeConfig
@@ -24,9 +26,16 @@ class DMPCNode(PitchControlNode):
 
     def log_gains(self, how: str) -> None:
         d, p = self.law.design, self.config[DMPCParams]
+        est = getattr(d, "estimator", None)
+        if est is None:
+            est_text = "estimator none"
+        else:
+            s = [cmath.log(complex(z)) / d.Ts_s for z in est.poles]
+            est_text = (f"estimator {est.mode}, poles s = "
+                        + ", ".join(f"{v.real:.3g}{v.imag:+.3g}j" for v in s))
         self.get_logger().info(
             f"DMPC gains ({how}, H = {d.H}, Tr = {p.Tr_s:g} s, ar = {d.ar:.6f}): "
-            f"Kd = {d.Kd:.6g}, Kxm1 = [{', '.join(f'{v:.6g}' for v in d.Kxm1)}], g0 = {d.g0:.6g}")
+            f"Kd = {d.Kd:.6g}, Kxm1 = [{', '.join(f'{v:.6g}' for v in d.Kxm1)}], g0 = {d.g0:.6g}; {est_text}")
 
     def apply_runtime(self, new: NodeConfig, changes: dict) -> None:
         super().apply_runtime(new, changes)
