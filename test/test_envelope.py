@@ -13,20 +13,18 @@ from dmpc_pitch.core import atmosphere
 from dmpc_pitch.core.body_linear import LinearBody, coefficients
 from dmpc_pitch.core.body_nonlinear import NonlinearBodyParams, linearize
 from dmpc_pitch.core.compensator import Compensator
-from dmpc_pitch.core.laws import build_law
-from dmpc_pitch.core.params import CompensatorParams, DMPCParams, ParameterError, RocketParams, TimingParams
-from dmpc_pitch.core.reference import ReferenceParams
-from dmpc_pitch.core.scheduling import (
+from dmpc_pitch.core.flight_condition import (
     DESIGN,
     HOLDING,
     SCHEDULED,
     WAITING,
     FlightConditionMonitor,
-    ScheduledCompensator,
-    ScheduledDMPC,
     ScheduleParams,
-    rocket_at,
 )
+from dmpc_pitch.core.laws import build_law
+from dmpc_pitch.core.params import CompensatorParams, DMPCParams, ParameterError, RocketParams, TimingParams
+from dmpc_pitch.core.reference import ReferenceParams
+from dmpc_pitch.core.scheduling import ScheduledCompensator, ScheduledDMPC, rocket_at
 from dmpc_pitch.core.trajectory import FlightProfile, FlightProfileParams, TrajectoryBody
 from dmpc_pitch.sim.closed_loop import simulate
 

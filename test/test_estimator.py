@@ -174,8 +174,9 @@ def test_estimator_parameters_are_checked():
 def test_a_scheduled_dmpc_carries_the_estimator():
     """At the flight condition it was designed for, the scheduled DMPC with the estimator is
     the fixed one (the table holds the estimator's form at every node)."""
+    from dmpc_pitch.core.flight_condition import ScheduleParams
     from dmpc_pitch.core.laws import build_law
-    from dmpc_pitch.core.scheduling import ScheduleParams, build_scheduled_law
+    from dmpc_pitch.core.scheduling import build_scheduled_law
 
     p = DMPCParams(Tr_s=0.5, H=3, estimator="poles", estimator_omega_rad_s=3.0)
     law = build_scheduled_law("dmpc", TS, 0.05, ScheduleParams(enabled=True), design_rocket=ROCKET, dmpc=p)

@@ -429,8 +429,8 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
           "ArduPilot Plane's speed scaler (applied squared to the rate terms), both in equivalent "
           "airspeed, whose square is proportional to q. The rate filter's state does not depend on the "
           "gains and is kept.", "",
-          "**Bad flight-condition input** (`core/scheduling.FlightConditionMonitor`). A sample that is not "
-          "finite or outside the envelope box is refused and counted by reason (`rejected_nonfinite`, "
+          "**Bad flight-condition input** (`core/flight_condition.FlightConditionMonitor`). A sample that "
+          "is not finite or outside the envelope box is refused and counted by reason (`rejected_nonfinite`, "
           "`rejected_envelope`, `rejected_stamp` for one older than the last); the pair (airspeed, "
           f"density) is as old as its older member. Up to `stale_s` = {sp.stale_s:g} s old it is used; "
           f"older, the last valid schedule point is held; after `fallback_s` = {sp.fallback_s:g} s without a "

@@ -205,7 +205,7 @@ def scheduled_step_costs(number: int, repeat: int) -> dict:
     """Microseconds per tick of the scheduled laws (``core.scheduling``): the DMPC's table
     redesign (interpolation of its linear form) and step, with and without the two
     flight-condition samples; the exact redesign (scipy) per tick; the scaled compensator."""
-    from ..core.scheduling import ScheduleParams
+    from ..core.flight_condition import ScheduleParams
 
     sp = ScheduleParams(enabled=True, max_log_rate_per_s=1e6)
     out = {}

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from ..core.flight_condition import ScheduleParams
 from ..core.params import (
     ActuatorParams,
     CompensatorParams,
@@ -20,7 +21,6 @@ from ..core.params import (
     spec,
 )
 from ..core.reference import ReferenceParams
-from ..core.scheduling import ScheduleParams
 from ..core.trajectory import FlightProfileParams
 
 #: the offline reference runs the physics at 1 kHz (the graph's default is 400 Hz)

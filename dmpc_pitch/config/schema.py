@@ -16,6 +16,7 @@ from typing import Any
 
 from ..core.body_nonlinear import NonlinearBodyParams
 from ..core.delay import check_delay_grid
+from ..core.flight_condition import ScheduleParams
 from ..core.params import (
     ActuatorParams,
     CompensatorParams,
@@ -28,7 +29,6 @@ from ..core.params import (
     spec,
 )
 from ..core.reference import ReferenceParams
-from ..core.scheduling import ScheduleParams
 from ..core.supervisor import SupervisorParams
 from ..core.telemetry import TelemetryParams
 from ..core.trajectory import FlightProfileParams

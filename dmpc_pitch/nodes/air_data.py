@@ -13,7 +13,7 @@ publishes both at every law tick t_k (before that tick's pitch and rate) when it
 profile; a controller subscribes when its law is scheduled. Float64 has no header, so:
 
 - real time: the controller stamps each sample with its own clock at arrival; the
-  staleness, hold and fall-back rules of ``core.scheduling`` run on those stamps;
+  staleness, hold and fall-back rules of ``core.flight_condition`` run on those stamps;
 - sim time: the k-th sample is the condition of t_k (a counted stream,
   ``timing.lockstep``), stamped t_k and given to the law with tick k, which waits for it
   as for its reference; so the graph flies exactly the offline loop, however late a
@@ -28,7 +28,7 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64
 
-from ..core.scheduling import SCHEDULED
+from ..core.flight_condition import SCHEDULED
 
 AIRSPEED_TOPIC = "air_data/airspeed"
 DENSITY_TOPIC = "air_data/density"

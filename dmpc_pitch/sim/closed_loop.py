@@ -59,7 +59,7 @@ class SimResult:
     density_kg_m3: np.ndarray | None = None
     schedule_airspeed_m_s: np.ndarray | None = None
     schedule_density_kg_m3: np.ndarray | None = None
-    #: the scheduled law's counters at the end (core.scheduling.FlightConditionMonitor)
+    #: the scheduled law's counters at the end (core.flight_condition.FlightConditionMonitor)
     schedule_counts: dict = field(default_factory=dict)
 
     @property
