@@ -12,9 +12,10 @@ to the fin command u:
 - compensator (``core.compensator.linear_form``): z = the rate filter's state, N = 0,
   d = [Kp, -Kp, -Kr Df], E drives the filter with q.
 
-One form, many users: the laws' step (a straight-line kernel compiled from it), the
-batch simulator (the same matrices over many runs), the margin analysis (the
-controller as a state-space system) and the benchmarks.
+One form, many users: the laws' step (a straight-line kernel compiled from it;
+``compile_kernel`` also writes the scheduled laws' step, whose entries move with the flight
+condition, ``core.scheduling``), the batch simulator (the same matrices over many runs),
+the margin analysis (the controller as a state-space system) and the benchmarks.
 """
 
 from __future__ import annotations
@@ -54,6 +55,21 @@ class LinearForm:
             return np.zeros(self.p)
         return np.linalg.solve(np.eye(self.p) - self.M, rhs)
 
+    def flat(self) -> np.ndarray:
+        """The entries as one vector [L, d, M (row-major), N, E (row-major)] (``flat_offsets``)."""
+        return np.concatenate([self.L, self.d, self.M.ravel(), self.N, self.E.ravel()])
+
+    @classmethod
+    def from_flat(cls, v: np.ndarray, p: int, Ts_s: float) -> LinearForm:
+        """The form of ``flat()``'s vector ``v`` with ``p`` states."""
+        i = 0
+        parts = []
+        for size in (p, 3, p * p, p, 3 * p):
+            parts.append(np.array(v[i:i + size]))
+            i += size
+        L, d, M, N, E = parts
+        return cls(L=L, d=d, M=M.reshape(p, p), N=N, E=E.reshape(p, 3), Ts_s=Ts_s)
+
     def state_space(self):
         """(A, B, C, D) of the unlimited law from v = [w, yp, q] to u (margins, tests):
         z+ = (M + N L) z + (N d + E) v,  u = L z + d v."""
@@ -62,27 +78,48 @@ class LinearForm:
         return A, B, self.L[None, :].copy(), self.d[None, :].copy()
 
 
-def _compile_kernel(f: LinearForm, limit_rad: float):
-    """Straight-line float code of the form, zeros skipped: ``kernel(z, w, yp, q) -> u``.
+def flat_offsets(p: int) -> tuple[int, int, int, int, int]:
+    """Where L, d, M, N and E start in the flat vector of a form with ``p`` states."""
+    return 0, p, p + 3, p + 3 + p * p, p + 3 + p * p + p
 
-    The law is a fixed linear map plus a clip; unrolling it once at design time into
-    plain float arithmetic makes a step cost about half a microsecond in CPython instead
-    of several numpy calls. A non-finite input raises LawInputError (the law gives no
-    command from it); the limit is the clamp of ``core.limits`` written inline.
+
+def compile_kernel(p: int, entry, limit_rad: float, args: str = "", prelude: tuple | list = (),
+                   scope: dict | None = None, name: str = "<control-law-kernel>"):
+    """Straight-line float code of the form, zeros skipped: ``kernel(z, w, yp, q[, args]) -> u``.
+
+    The law is a linear map plus a clip; unrolling it once at design time into plain float
+    arithmetic makes a step cost about half a microsecond in CPython instead of several
+    numpy calls. ``entry(k)`` is the k-th entry of the form's flat vector
+    (``LinearForm.flat``, ``flat_offsets``): a float (a constant: 0 is skipped, 1 leaves
+    the variable alone) or an expression string, computed by the ``prelude`` lines from
+    the extra arguments ``args`` (an entry that moves with the flight condition: the
+    scheduled laws of ``core.scheduling``; ``scope`` holds the names the prelude uses).
+    A fixed law is the case where every entry is a constant (``_compile_kernel``). A
+    non-finite input raises LawInputError (the law gives no command from it); the limit
+    is the clamp of ``core.limits`` written inline.
     """
     limit = float(limit_rad)
-    L, d, N = [float(v) for v in f.L], [float(v) for v in f.d], [float(v) for v in f.N]
-    M = [[float(v) for v in row] for row in f.M]
-    E = [[float(v) for v in row] for row in f.E]
-    p = len(L)
-    lines = ["def kernel(z, w, yp, q):"]
+    offL, offd, offM, offN, offE = flat_offsets(p)
+
+    def term(k, var):
+        e = entry(k)
+        if isinstance(e, str):
+            return f"{e} * {var}"
+        if e == 0.0:
+            return None
+        return var if e == 1.0 else f"{e!r} * {var}"
+
+    lines = [f"def kernel(z, w, yp, q{', ' + args if args else ''}):"]
     if p:
         lines.append(f"    {', '.join(f'z{i}' for i in range(p))}, = z")
-    if d[0] != 0.0 and d[1] == -d[0]:                 # the DMPC's Kd (w - yp), as eq. (20)
-        terms = [f"{d[0]!r} * (w - yp)"] + ([f"{d[2]!r} * q"] if d[2] != 0.0 else [])
+    lines += [f"    {ln}" for ln in prelude]
+    d0, d1 = entry(offd), entry(offd + 1)
+    if isinstance(d0, float) and isinstance(d1, float) and d0 != 0.0 and d1 == -d0:
+        terms = [f"{d0!r} * (w - yp)", term(offd + 2, "q")]     # the DMPC's Kd (w - yp), eq. (20)
     else:
-        terms = [f"{d[j]!r} * {v}" for j, v in enumerate(("w", "yp", "q")) if d[j] != 0.0]
-    terms += [f"{L[i]!r} * z{i}" for i in range(p) if L[i] != 0.0]
+        terms = [term(offd + j, v) for j, v in enumerate(("w", "yp", "q"))]
+    terms += [term(offL + i, f"z{i}") for i in range(p)]
+    terms = [t for t in terms if t]
     lines += [
         "    u = " + (" + ".join(terms) if terms else "0.0"),
         "    if u - u != 0.0:",                        # NaN or inf (w, yp, q or the state)
@@ -93,15 +130,21 @@ def _compile_kernel(f: LinearForm, limit_rad: float):
         f"        u = {-limit!r}",
     ]
     for i in range(p):
-        terms = [f"{M[i][j]!r} * z{j}" for j in range(p) if M[i][j] != 0.0]
-        if N[i] != 0.0:
-            terms.append("u" if N[i] == 1.0 else f"{N[i]!r} * u")
-        terms += [f"{E[i][j]!r} * {v}" for j, v in enumerate(("w", "yp", "q")) if E[i][j] != 0.0]
-        lines.append(f"    z[{i}] = " + (" + ".join(terms) if terms else "0.0"))
+        ts = [term(offM + i * p + j, f"z{j}") for j in range(p)]
+        ts.append(term(offN + i, "u"))
+        ts += [term(offE + 3 * i + j, v) for j, v in enumerate(("w", "yp", "q"))]
+        ts = [t for t in ts if t]
+        lines.append(f"    z[{i}] = " + (" + ".join(ts) if ts else "0.0"))
     lines.append("    return u")
-    scope: dict = {"LawInputError": LawInputError}
-    exec(compile("\n".join(lines), "<control-law-kernel>", "exec"), scope)  # noqa: S102
-    return scope["kernel"]
+    names: dict = {"LawInputError": LawInputError, **(scope or {})}
+    exec(compile("\n".join(lines), name, "exec"), names)  # noqa: S102
+    return names["kernel"]
+
+
+def _compile_kernel(f: LinearForm, limit_rad: float):
+    """The kernel of a fixed form: ``kernel(z, w, yp, q) -> u`` (every entry a constant)."""
+    entries = [float(v) for v in f.flat()]
+    return compile_kernel(f.p, entries.__getitem__, limit_rad)
 
 
 def rest_point(form: LinearForm, limit_rad: float, u_rad: float, pitch_rad: float,

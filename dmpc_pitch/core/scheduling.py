@@ -45,67 +45,13 @@ from .compensator import linear_form as compensator_form
 from .dmpc import DMPCDesign, design_dmpc, estimator_changed, linear_form, with_estimator, with_reference_pole
 from .flight_condition import FlightConditionMonitor, ScheduleParams
 from .limits import check_limit
-from .linear_law import LawInputError, LinearForm, rest_point
+from .linear_law import LawInputError, LinearForm, compile_kernel, flat_offsets, rest_point
 from .params import CompensatorParams, DMPCParams, ParameterError, RocketParams
 
 
 # --------------------------------------------------------------------------------------
-# Linear-parameter-varying kernels: the shared form with coefficients that move
+# Linear-parameter-varying laws: the shared form with coefficients that move
 # --------------------------------------------------------------------------------------
-def _flat(f: LinearForm) -> np.ndarray:
-    """The form's entries as one vector [L, d, M (row-major), N, E (row-major)]."""
-    return np.concatenate([f.L, f.d, f.M.ravel(), f.N, f.E.ravel()])
-
-
-def _unflat(v: np.ndarray, p: int, Ts_s: float) -> LinearForm:
-    i = 0
-    parts = []
-    for size in (p, 3, p * p, p, 3 * p):
-        parts.append(np.array(v[i:i + size]))
-        i += size
-    L, d, M, N, E = parts
-    return LinearForm(L=L, d=d, M=M.reshape(p, p), N=N, E=E.reshape(p, 3), Ts_s=Ts_s)
-
-
-def _compile(p: int, entry, limit_rad: float, args: str, prelude: list[str], extra: dict | None = None):
-    """Straight-line code of u = clamp(L z + d v), z+ = M z + N u + E v whose entries are
-    ``entry(k)``: a float (constant, zeros skipped) or an expression string of the prelude.
-    The same shape as ``core.linear_law``'s kernel (one linear form), with moving entries."""
-    limit = float(limit_rad)
-
-    def term(k, var):
-        e = entry(k)
-        if isinstance(e, str):
-            return f"{e} * {var}"
-        if e == 0.0:
-            return None
-        return var if e == 1.0 else f"{e!r} * {var}"
-
-    offL, offd, offM, offN, offE = 0, p, p + 3, p + 3 + p * p, p + 3 + p * p + p
-    lines = [f"def kernel(z, w, yp, q, {args}):"]
-    if p:
-        lines.append(f"    {', '.join(f'z{i}' for i in range(p))}, = z")
-    lines += [f"    {ln}" for ln in prelude]
-    terms = [term(offd + j, v) for j, v in enumerate(("w", "yp", "q"))]
-    terms += [term(offL + i, f"z{i}") for i in range(p)]
-    terms = [t for t in terms if t]
-    lines += ["    u = " + (" + ".join(terms) if terms else "0.0"),
-              "    if u - u != 0.0:",
-              "        raise LawInputError('control law input is not finite (w, yp, q)')",
-              f"    if u > {limit!r}:", f"        u = {limit!r}",
-              f"    elif u < {-limit!r}:", f"        u = {-limit!r}"]
-    for i in range(p):
-        ts = [term(offM + i * p + j, f"z{j}") for j in range(p)]
-        ts.append(term(offN + i, "u"))
-        ts += [term(offE + 3 * i + j, v) for j, v in enumerate(("w", "yp", "q"))]
-        ts = [t for t in ts if t]
-        lines.append(f"    z[{i}] = " + (" + ".join(ts) if ts else "0.0"))
-    lines.append("    return u")
-    scope: dict = {"LawInputError": LawInputError, **(extra or {})}
-    exec(compile("\n".join(lines), "<scheduled-law-kernel>", "exec"), scope)  # noqa: S102
-    return scope["kernel"]
-
-
 class _ScheduledLaw:
     """What both scheduled laws share: the ControlLaw interface around a moving form."""
 
@@ -205,7 +151,7 @@ class DMPCSchedule:
         if any(f.p != p for row in forms for f in row):
             raise ParameterError("schedule: the DMPC's state layout differs across the envelope "
                                  "(model order or delay); narrow the envelope")
-        F = np.array([[_flat(f) for f in row] for row in forms])        # (nv, nr, K)
+        F = np.array([[f.flat() for f in row] for row in forms])        # (nv, nr, K)
         self.p_states = p
         self.F = F
         span = F.max(axis=(0, 1)) - F.min(axis=(0, 1))
@@ -267,7 +213,7 @@ class DMPCSchedule:
         v[self.varying] = g * factors
         for k, k0 in self.negated.items():
             v[k] = -v[k0]
-        return _unflat(v, self.p_states, self.Ts_s)
+        return LinearForm.from_flat(v, self.p_states, self.Ts_s)
 
     def exact(self, airspeed_m_s: float, density_kg_m3: float) -> LinearForm:
         return linear_form(design_at(self.rocket, self.p, self.Ts_s, airspeed_m_s, density_kg_m3))
@@ -317,9 +263,10 @@ class ScheduledDMPC(_ScheduledLaw):
             prelude.append(f"c{j} = ({g}) * {factor[e]}" if e in factor else f"c{j} = {g}")
         low = [c[0] for row in s.cells for c in row]
         up = [c[1] for row in s.cells for c in row]
-        self._kernel = _compile(s.p_states, entry, self.limit_rad, "lv, lr", prelude,
-                                extra={"exp": math.exp, "LOW": low, "UP": up})
-        offN = s.p_states + 3 + s.p_states ** 2
+        self._kernel = compile_kernel(s.p_states, entry, self.limit_rad, "lv, lr", prelude,
+                                      scope={"exp": math.exp, "LOW": low, "UP": up},
+                                      name="<scheduled-law-kernel>")
+        offN = flat_offsets(s.p_states)[3]
         self._N_const = not np.any((s.varying >= offN) & (s.varying < offN + s.p_states))
         self._N = s.constant[offN:offN + s.p_states].copy()
 
@@ -390,16 +337,16 @@ class ScheduledCompensator(_ScheduledLaw):
     def _build(self) -> None:
         f = compensator_form(self.p, self.Ts_s)
         self._base = f
-        v = _flat(f).tolist()
+        v = f.flat().tolist()
         p = f.p
-        gains = set(range(p)) | {p, p + 1, p + 2}            # L and d: the gains (scaled)
+        gains = set(range(flat_offsets(p)[2]))                # L and d: the gains (scaled)
 
         def entry(k):
             if k in gains and v[k] != 0.0:
                 return f"({v[k]!r} * s)"
             return v[k]
 
-        self._kernel = _compile(p, entry, self.limit_rad, "s", [])
+        self._kernel = compile_kernel(p, entry, self.limit_rad, "s", name="<scheduled-law-kernel>")
 
     def scale(self, airspeed_m_s: float, density_kg_m3: float) -> float:
         """q_ref / q at (V, rho), clamped to [scale_min, scale_max]."""
