@@ -157,7 +157,48 @@ def rest_point(form: LinearForm, limit_rad: float, u_rad: float, pitch_rad: floa
     return [float(x) for x in form.rest_state(u, v)], u
 
 
-class LinearLaw:
+class LinearLawBase:
+    """What every law given by a LinearForm shares, fixed (``LinearLaw``) or moving with the
+    flight condition (``core.scheduling``): the applied input and the bumpless restart.
+
+    A subclass holds ``limit_rad``, ``u_rad`` (the last command), the state ``_z`` and a
+    ``form`` (its current LinearForm), and says what N the correction of ``applied`` uses.
+    """
+
+    limit_rad: float
+    u_rad: float
+    _z: list[float]
+    form: LinearForm
+
+    def _input_column(self) -> list[float] | None:
+        """N of the current form as floats (None: nothing to correct, N is zero)."""
+        raise NotImplementedError
+
+    def applied(self, u_rad: float) -> None:
+        """The input applied at the last step was ``u_rad``, not the law's command (a
+        limit downstream, a held or slewed command): the state is made to have seen it.
+        The update is linear in u, so the correction is N (u_applied - u_law)."""
+        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad)
+        du = u - self.u_rad
+        if du != 0.0 and math.isfinite(du):
+            N = self._input_column()
+            if N is not None:
+                self._z = [z + n * du for z, n in zip(self._z, N, strict=True)]
+            self.u_rad = u
+
+    def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
+        """Bumpless re-initialisation: the state at rest for a constant past applied
+        input ``u_rad`` and constant measurements (DMPC: models at the equilibrium of u,
+        the input history full of it; compensator: the rate filter at rest for the rate),
+        at the current form (a scheduled law: at the current schedule point)."""
+        self._z, self.u_rad = rest_point(self.form, self.limit_rad, u_rad, pitch_rad, rate_rad_s)
+
+    def state(self) -> list[float]:
+        """A copy of the state z (layout of the form)."""
+        return list(self._z)
+
+
+class LinearLaw(LinearLawBase):
     """A control law given by its LinearForm: step, applied input, bumpless restart.
 
     ``step(t_ns, ref_rad, pitch_rad, rate_rad_s) -> u_rad`` runs one sample (the time
@@ -178,6 +219,9 @@ class LinearLaw:
         self._N = [float(v) for v in form.N]
         self._kernel = _compile_kernel(form, self.limit_rad)
 
+    def _input_column(self) -> list[float]:
+        return self._N
+
     @property
     def Ts_s(self) -> float:
         return self.form.Ts_s
@@ -187,23 +231,3 @@ class LinearLaw:
         u = self._kernel(self._z, ref_rad, pitch_rad, rate_rad_s)
         self.u_rad = u
         return u
-
-    def applied(self, u_rad: float) -> None:
-        """The input applied at the last step was ``u_rad``, not the law's command (a
-        limit downstream, a held or slewed command): the state is made to have seen it.
-        The update is linear in u, so the correction is N (u_applied - u_law)."""
-        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad)
-        du = u - self.u_rad
-        if du != 0.0 and math.isfinite(du):
-            self._z = [z + n * du for z, n in zip(self._z, self._N, strict=True)]
-            self.u_rad = u
-
-    def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
-        """Bumpless re-initialisation: the state at rest for a constant past applied
-        input ``u_rad`` and constant measurements (DMPC: models at the equilibrium of u,
-        the input history full of it; compensator: the rate filter at rest for the rate)."""
-        self._z, self.u_rad = rest_point(self.form, self.limit_rad, u_rad, pitch_rad, rate_rad_s)
-
-    def state(self) -> list[float]:
-        """A copy of the state z (layout of the form)."""
-        return list(self._z)

@@ -45,15 +45,16 @@ from .compensator import linear_form as compensator_form
 from .dmpc import DMPCDesign, design_dmpc, estimator_changed, linear_form, with_estimator, with_reference_pole
 from .flight_condition import FlightConditionMonitor, ScheduleParams
 from .limits import check_limit
-from .linear_law import LawInputError, LinearForm, compile_kernel, flat_offsets, rest_point
+from .linear_law import LawInputError, LinearForm, LinearLawBase, compile_kernel, flat_offsets
 from .params import CompensatorParams, DMPCParams, ParameterError, RocketParams
 
 
 # --------------------------------------------------------------------------------------
 # Linear-parameter-varying laws: the shared form with coefficients that move
 # --------------------------------------------------------------------------------------
-class _ScheduledLaw:
-    """What both scheduled laws share: the ControlLaw interface around a moving form."""
+class _ScheduledLaw(LinearLawBase):
+    """What both scheduled laws share: the ControlLaw interface around a moving form
+    (``applied``, ``restart`` and ``state`` are ``LinearLawBase``'s, at the current point)."""
 
     flight: FlightConditionMonitor
 
@@ -78,22 +79,9 @@ class _ScheduledLaw:
     def _N_now(self) -> np.ndarray:
         return self.form.N
 
-    def applied(self, u_rad: float) -> None:
-        """As ``LinearLaw.applied``: the state is made to have seen the applied input."""
-        u = min(max(float(u_rad), -self.limit_rad), self.limit_rad)
-        du = u - self.u_rad
-        if du != 0.0 and math.isfinite(du):
-            N = self._N_now()
-            if np.any(N):
-                self._z = [z + n * du for z, n in zip(self._z, N.tolist(), strict=True)]
-            self.u_rad = u
-
-    def restart(self, u_rad: float = 0.0, pitch_rad: float = 0.0, rate_rad_s: float = 0.0) -> None:
-        """Bumpless re-initialisation at the current schedule point (``LinearLaw.restart``)."""
-        self._z, self.u_rad = rest_point(self.form, self.limit_rad, u_rad, pitch_rad, rate_rad_s)
-
-    def state(self) -> list[float]:
-        return list(self._z)
+    def _input_column(self) -> list[float] | None:
+        N = self._N_now()
+        return N.tolist() if np.any(N) else None
 
 
 # --------------------------------------------------------------------------------------
