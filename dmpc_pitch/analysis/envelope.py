@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.paths import SOURCE_DOCS
 from ..config.scenario import Scenario
 from ..core import atmosphere
 from ..core.params import UNCERTAINTY_BOX, ParameterError
@@ -42,7 +43,6 @@ MODES = ("fixed", "scheduled")
 PLANTS = (("nominal", 1.0, 1.0),
           *((f"a{a}_d{d}", a, d) for a in UNCERTAINTY_BOX for d in UNCERTAINTY_BOX))
 LOSS_AT_S = 20.0              # the air-data loss run: NaN airspeed from this time on
-ROOT = Path(__file__).resolve().parents[2]
 COMMAND = "dmpc-pitch envelope"
 DEFAULT_OUT = "out/envelope"
 
@@ -601,7 +601,7 @@ def run(args: argparse.Namespace) -> int:
               "docs; give -o DIR (or nothing: out/envelope)", file=sys.stderr)
         return 2
     if args.docs:
-        md_path, fig_dir = ROOT / "docs" / "envelope.md", ROOT / "docs" / "figures"
+        md_path, fig_dir = SOURCE_DOCS / "envelope.md", SOURCE_DOCS / "figures"
     else:
         out = Path(args.output or DEFAULT_OUT)
         md_path, fig_dir = out / "envelope.md", out / "figures"

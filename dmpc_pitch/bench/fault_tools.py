@@ -31,7 +31,8 @@ import time
 from collections import deque
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from ..config.paths import SOURCE_ROOT as ROOT
+
 CONFIG = ROOT / "config" / "dmpc_nominal.yaml"
 
 

@@ -32,8 +32,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..config.paths import SOURCE_ROOT as ROOT
+
 LOOP_KINDS = ("plant", "actuator", "sensor", "controller", "compensator", "reference")
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _timed_import(code: str, env: dict) -> tuple[float, float]:

@@ -15,6 +15,7 @@ from typing import Any
 
 from ..core.params import UNCERTAINTY_BOX, range_text
 from .kinds import DEFAULT_CONFIG, NODE_KINDS, loop_nodes
+from .paths import SOURCE_ROOT
 from .schema import NODES, SHARED, defaults, entries, shared_names
 
 
@@ -139,7 +140,7 @@ def generated_outputs(root: Path) -> dict[Path, str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    root = Path(__file__).resolve().parents[2]
+    root = SOURCE_ROOT
     if argv == ["--write"]:
         for path, text in generated_outputs(root).items():
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,10 @@ from pathlib import Path
 from .kinds import NODE_KINDS
 
 PACKAGE = "dmpc_pitch"
+#: the checkout (or source tree) the package runs from: the one place the package finds it
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
+#: the checkout's docs/ (the studies' --docs output: dmpc-pitch envelope, reproduce)
+SOURCE_DOCS = SOURCE_ROOT / "docs"
 
 
 def package_prefix() -> Path | None:

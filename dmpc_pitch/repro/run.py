@@ -19,6 +19,7 @@ import scipy.signal
 
 from ..analysis.margins import closed_loop_poles, plant_matrices
 from ..analysis.metrics import dominant_frequency_hz
+from ..config.paths import SOURCE_DOCS
 from ..core.body_linear import coefficients
 from ..core.compensator import rate_filter_discrete
 from ..core.laws import design_for_rocket
@@ -38,8 +39,7 @@ class Results:
 
 def default_out_dir() -> Path:
     """The repository's docs/ when run from a source tree, else ./docs."""
-    repo_docs = Path(__file__).resolve().parents[2] / "docs"
-    return repo_docs if (repo_docs / "architecture.md").exists() else Path.cwd() / "docs"
+    return SOURCE_DOCS if (SOURCE_DOCS / "architecture.md").exists() else Path.cwd() / "docs"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
