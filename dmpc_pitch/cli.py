@@ -15,7 +15,7 @@ VERBS = {
     "demo": ("dmpc_pitch.demo", "main job: closed-loop run on the simulator, recorded, analysed"),
     "simulate": ("dmpc_pitch.simulate", "offline closed-loop run (no ROS)"),
     "reproduce": ("dmpc_pitch.repro.run", "reproduce the paper: docs/paper_reproduction.md + figures"),
-    "envelope": ("dmpc_pitch.analysis.envelope", "fly the envelope: fixed vs scheduled gains along a "
+    "envelope": ("dmpc_pitch.repro.envelope", "fly the envelope: fixed vs scheduled gains along a "
                  "flight profile (docs/envelope.md)"),
     "tune": ("dmpc_pitch.tune.cli", "robust tuning of both controllers over an uncertainty set (Dask)"),
     "bench": ("dmpc_pitch.bench_cli", "benchmarks (core, graph, analysis): figures and ratios"),

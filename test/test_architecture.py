@@ -14,7 +14,7 @@ ALLOWED = {
     "config": {"core"},
     "timing": {"core"},
     "sim": {"core", "config"},
-    "analysis": {"core", "config", "timing", "sim"},
+    "analysis": {"core", "config", "timing"},
     "nodes": {"core", "config", "timing"},
     "bag": {"core", "config", "timing", "analysis", "nodes"},
     "repro": {"core", "config", "sim", "analysis"},
