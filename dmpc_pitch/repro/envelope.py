@@ -217,7 +217,7 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
           "coefficient F is written F = G rho^a V^b with the power law that fits it (Kd ~ 1/q, the "
           "delayed model's gain ~ q, the integrator's ~ 1/V) and G, which varies slowly, is interpolated "
           "linearly on the triangles of each grid cell; the interpolated form is within 1e-3 of the "
-          "exact redesign off the nodes (`test/test_envelope.py`). `schedule.method: exact` redesigns at "
+          "exact redesign off the nodes (`test/test_scheduling.py`). `schedule.method: exact` redesigns at "
           "every tick instead (for checks). The internal model states (xm1, the delayed model, the past "
           "inputs) keep their layout at every point and are carried over unchanged: a redesign moves the "
           "coefficients, not the state, so the command moves only as much as the coefficients do (no "
@@ -239,7 +239,7 @@ def markdown(res: dict, bases: dict[str, Scenario], figs: dict[str, Path], md_pa
           "valid pair the law flies its design point (the fixed law) until valid data return; samples "
           "stamped more than `stale_s` ahead of the law's clock are dropped (`discarded_future`). Holds, "
           "fallbacks and resumes are counted. The command always passes the fin clamp and is finite "
-          "(fuzzed in `test/test_envelope.py`).", "",
+          "(fuzzed in `test/test_scheduling.py`).", "",
           "## Results", "",
           "Nominal plant, whole flight (RMS of pitch minus reference; settling: 2 % band of the step, "
           "within the time to the next step):", "",
