@@ -21,6 +21,7 @@ from dmpc_pitch.core.supervisor import (
 )
 from dmpc_pitch.core.telemetry import ImuSample, quaternion_from_theta
 from dmpc_pitch.sim.closed_loop import simulate
+from dmpc_pitch.sim.supervised import simulate_supervised
 
 MS = 1_000_000
 TS_NS = 10 * MS
@@ -32,25 +33,25 @@ def sample(t_ns, pitch=0.0, rate=0.0):
     return ImuSample(t_ns, qx=qx, qy=qy, qz=qz, qw=qw, wy_rad_s=-rate)
 
 
-class Supervised:
-    """A Supervisor in the offline loop (sim.closed_loop): REP-103 samples, optional drops.
+def supervised(sc, duration_s, sup: Supervisor, drop=None):
+    """``sup`` in the offline loop with the node's path (sim.supervised): REP-103 samples at
+    the law rate (unless ``drop(t_ns)``), then the watchdog timer at every tick, as the node
+    does; the actuator holds the last command when none is given."""
+    res, _ = simulate_supervised(sc, duration_s=duration_s, drop=drop, timer=True, sup=sup)
+    return res
 
-    Per tick: the sample (unless dropped) then the watchdog timer, as the node does; the
-    actuator holds the last command when none is given.
-    """
 
-    def __init__(self, sup: Supervisor, drop=lambda t_ns: False):
-        self.sup, self.drop = sup, drop
-        self.u = 0.0
+class Logged(Supervisor):
+    """A Supervisor that logs (t_ns, state) at each watchdog check (once per law tick)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         self.log = []
 
-    def step(self, t_ns, ref, pitch, rate):
-        self.sup.set_reference(ref)
-        u = None if self.drop(t_ns) else self.sup.on_imu(sample(t_ns, pitch, rate), t_ns)
-        safe = self.sup.on_timer(t_ns)
-        self.u = safe if safe is not None else (u if u is not None else self.u)
-        self.log.append((t_ns, self.u, self.sup.state))
-        return self.u
+    def on_timer(self, now_ns):
+        safe = super().on_timer(now_ns)
+        self.log.append((now_ns, self.state))
+        return safe
 
 
 def scenario(kind):
@@ -63,7 +64,7 @@ def test_transparent_on_clean_data(kind):
     sc = scenario(kind)
     bare = simulate(sc, 10.0)
     sup = Supervisor(sc.law(), LIMIT, 0.01)
-    sup_run = simulate(sc, 10.0, controller=Supervised(sup))
+    sup_run = supervised(sc, 10.0, sup)
     np.testing.assert_allclose(sup_run.command_rad, bare.command_rad, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sup_run.pitch_rad, bare.pitch_rad, rtol=0, atol=1e-12)
     h = sup.health()
@@ -180,13 +181,12 @@ def test_dropout_failsafe_and_bumpless_recovery(kind):
     sc = scenario(kind)
     p = SupervisorParams(safe_command_rad=0.0, recovery_slew_rad_s=0.5)
     drop_from, drop_to = 5000 * MS, 5500 * MS
-    loop = Supervised(Supervisor(sc.law(), LIMIT, 0.01, p),
-                      drop=lambda t: drop_from <= t < drop_to)
-    res = simulate(sc, 40.0, controller=loop)
+    sup = Logged(sc.law(), LIMIT, 0.01, p)
+    res = supervised(sc, 40.0, sup, drop=lambda t: drop_from <= t < drop_to)
     clean = simulate(sc, 40.0)
-    t = np.array([e[0] for e in loop.log])
-    u = np.array([e[1] for e in loop.log])
-    state = [e[2] for e in loop.log]
+    t = np.array([e[0] for e in sup.log])
+    u = res.command_rad
+    state = [e[1] for e in sup.log]
     first_safe = next(i for i, s in enumerate(state) if s == FAILSAFE)
     last_valid = drop_from - TS_NS
     assert 0 < t[first_safe] - last_valid <= (p.watchdog_periods + 1) * TS_NS
@@ -199,7 +199,7 @@ def test_dropout_failsafe_and_bumpless_recovery(kind):
     assert np.all(np.abs(res.command_rad) <= LIMIT)
     # the loop recovers: it ends where the clean run ends
     assert abs(res.pitch_rad[-1] - clean.pitch_rad[-1]) < 0.1 * abs(0.1 - clean.pitch_rad[-1]) + 1e-4
-    assert loop.sup.counts["watchdog_trips"] == 1 and loop.sup.counts["recoveries"] == 1
+    assert sup.counts["watchdog_trips"] == 1 and sup.counts["recoveries"] == 1
 
 
 def test_recovery_reinitialises_the_dmpc_at_the_last_applied_command():
@@ -369,7 +369,7 @@ def test_offline_loss_and_delay(kind):
         sc = scenario(kind).with_(dmpc=DMPCParams(Tr_s=1.0), actuator=ActuatorParams(delay_s=0.015 + extra))
         lost = set(np.nonzero(np.random.default_rng(0).random(3001) < drop)[0])
         sup = Supervisor(sc.law(), LIMIT, 0.01)
-        r = simulate(sc, 30.0, controller=Supervised(sup, drop=lambda t, lost=lost: t // TS_NS in lost))
+        r = supervised(sc, 30.0, sup, drop=lambda t, lost=lost: t // TS_NS in lost)
         rows[name] = step_metrics(r.t_s, r.pitch_rad, 0.1)
         m = rows[name]
         print(f"{kind} {name}: rise {m['rise_time_s']:.2f} s, settling {m['settling_time_s']:.2f} s, "
