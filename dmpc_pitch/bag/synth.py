@@ -13,13 +13,13 @@ something to measure. They are synthetic: no process ran; say so wherever they a
 
 from __future__ import annotations
 
-import math
 import struct
 from pathlib import Path
 
 import numpy as np
 
 from ..core import imu_cdr
+from ..core.telemetry import rep103_imu
 from .writer import BagWriter
 
 ENCAP = imu_cdr.LITTLE_ENDIAN         # CDR little endian
@@ -60,13 +60,11 @@ class ImuEncoder:
                 + self._body.pack(*q_xyzw, *co, *w_xyz, *cw, *a_xyz, *ca))
 
     def encode(self, t_ns: int, pitch_rad: float, rate_rad_s: float) -> bytes:
-        # orientation: rotation of -Theta about +y; angular_velocity.y = -Q
-        h = -0.5 * pitch_rad
+        qx, qy, qz, qw, wy = rep103_imu(pitch_rad, rate_rad_s)     # REP-103 (core.telemetry)
         co, cw, ca = self._cov
         sec, nsec = divmod(t_ns, 1_000_000_000)
         return (self._prefix.pack(ENCAP, sec, nsec, len(self._fid), self._fid)
-                + self._body.pack(0.0, math.sin(h), 0.0, math.cos(h), *co, 0.0, -rate_rad_s, 0.0, *cw,
-                                  0.0, 0.0, 0.0, *ca))
+                + self._body.pack(qx, qy, qz, qw, *co, 0.0, wy, 0.0, *cw, 0.0, 0.0, 0.0, *ca))
 
 
 def write_sim_recording(path: Path | str, result, jitter_ns: int = 200_000, seed: int = 1,

@@ -221,13 +221,20 @@ def quaternion_from_theta(theta_rad: float, axis: str = "y", sign: int = -1):
     return v[0], v[1], v[2], math.cos(half)
 
 
+def rep103_imu(pitch_rad: float, rate_rad_s: float) -> tuple[float, float, float, float, float]:
+    """(qx, qy, qz, qw, angular_velocity.y) of a REP-103 Imu for the paper's Theta and Q
+    (nose-up positive): the orientation a rotation of -Theta about +y, angular_velocity.y = -Q.
+    The one owner of the writers' signs (the sensor node, synthesized recordings, imu_sample)."""
+    half = -0.5 * pitch_rad
+    return 0.0, math.sin(half), 0.0, math.cos(half), -rate_rad_s
+
+
 def imu_sample(t_ns: int, pitch_rad: float, rate_rad_s: float, frame_id: str = "imu_link",
                variance: float = 1e-6) -> ImuSample:
-    """The ImuSample a REP-103 IMU gives for the paper's Theta and Q (nose-up positive):
-    angular_velocity.y = -Q, orientation a rotation of -Theta about +y (as the sensor node)."""
-    qx, qy, qz, qw = quaternion_from_theta(pitch_rad)
+    """The ImuSample a REP-103 IMU gives for the paper's Theta and Q (``rep103_imu``)."""
+    qx, qy, qz, qw, wy = rep103_imu(pitch_rad, rate_rad_s)
     return ImuSample(int(t_ns), frame_id=frame_id, qx=qx, qy=qy, qz=qz, qw=qw, orientation_cov0=variance,
-                     wy_rad_s=-rate_rad_s, rate_cov0=variance)
+                     wy_rad_s=wy, rate_cov0=variance)
 
 
 def _finite(*values: float) -> bool:

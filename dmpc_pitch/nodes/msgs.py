@@ -24,7 +24,6 @@ random messages).
 from __future__ import annotations
 
 import importlib
-import math
 import operator
 import struct
 
@@ -44,7 +43,7 @@ from ..core.imu_cdr import (
     body_offset,
 )
 from ..core.supervisor import Health
-from ..core.telemetry import ImuSample
+from ..core.telemetry import ImuSample, rep103_imu
 
 
 def stamp_ns(stamp) -> int:
@@ -82,19 +81,17 @@ class ImuWriter:
             self._static = (len(frame), frame + bytes(body_offset(len(frame)) - HEAD_BYTES - len(frame))
                             + body[:q0], body[q1:w0], body[w1:])
         n, head, between, tail = self._static
-        half = -0.5 * pitch_rad
+        qx, qy, qz, qw, wy = rep103_imu(pitch_rad, rate_rad_s)
         sec, nsec = divmod(int(t_ns), 1_000_000_000)
         return b"".join((LITTLE_ENDIAN, HEAD["<"].pack(sec, nsec, n), head,
-                         _Q.pack(0.0, math.sin(half), 0.0, math.cos(half)), between,
-                         _W.pack(0.0, -rate_rad_s, 0.0), tail))
+                         _Q.pack(qx, qy, qz, qw), between, _W.pack(0.0, wy, 0.0), tail))
 
     def message(self, t_ns: int, rate_rad_s: float, pitch_rad: float) -> Imu:
         m = self.msg
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
-        m.angular_velocity.y = -rate_rad_s                    # REP-103: +y is nose-down
-        half = -0.5 * pitch_rad                               # rotation of -Theta about +y
-        m.orientation.y = math.sin(half)
-        m.orientation.w = math.cos(half)
+        qx, qy, qz, qw, wy = rep103_imu(pitch_rad, rate_rad_s)   # REP-103: +y is nose-down
+        m.angular_velocity.y = wy
+        m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = qx, qy, qz, qw
         return m
 
 
