@@ -35,21 +35,26 @@ def _inputs(n=400, seed=3):
     return np.random.default_rng(seed).normal(scale=[0.05, 0.05, 0.3], size=(n, 3))
 
 
-def test_estimator_off_and_zero_gain_are_the_papers_law_bit_for_bit():
+def test_estimator_none_and_zero_gain_are_the_papers_law_bit_for_bit():
+    """The estimator adds a correction and changes nothing else: a design with it, stripped of
+    it, has the very gains and matrices of the paper's design (none), and a zero gain gives
+    the form back as it is. With it, the law differs (the checks above could not pass by
+    the estimator doing nothing)."""
+    import dataclasses
+
     paper = _law()
     assert paper.design.estimator is None
-    form = linear_form(paper.design)
-    same = corrected_form(form, np.zeros(form.p), np.ones(form.p))
-    assert same is form
-    on = _law(estimator="poles")
-    off_again = DMPC(paper.design, 0.05, paper.params)
-    for w, y, q in _inputs():
-        assert paper.step(0, w, y, q) == off_again.step(0, w, y, q)          # exact, not approx
-    # the estimator does change the law (the test above could not pass by accident)
-    u_on = [on.step(0, w, y, q) for w, y, q in _inputs()]
-    u_off = [DMPC(paper.design, 0.05).step(0, w, y, q) for w, y, q in _inputs()[:1]]
-    assert abs(u_on[0] - u_off[0]) > 0 or np.ptp(u_on) > 0
-    assert np.max(np.abs(np.array(u_on) - np.array([paper.step(0, *v) for v in _inputs()]))) > 1e-6
+    with_est = _law(estimator="poles")
+    stripped = dataclasses.replace(with_est.design, estimator=None)
+    a, b = linear_form(paper.design), linear_form(stripped)
+    for k in ("L", "d", "M", "N", "E"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k                # exact
+    assert (stripped.Kd, list(stripped.Kxm1)) == (paper.design.Kd, list(paper.design.Kxm1))
+    assert corrected_form(a, np.zeros(a.p), np.ones(a.p)) is a
+    fresh = DMPC(paper.design, 0.05, paper.params)
+    u_paper = [fresh.step(0, w, y, q) for w, y, q in _inputs()]
+    u_est = [with_est.step(0, w, y, q) for w, y, q in _inputs()]
+    assert np.max(np.abs(np.array(u_est) - np.array(u_paper))) > 1e-6
 
 
 @pytest.mark.parametrize("kw", [dict(estimator="poles"), dict(estimator="kalman", estimator_ratio_s2=1e4),

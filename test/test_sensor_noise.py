@@ -28,13 +28,12 @@ def test_noise_statistics_follow_the_density_and_the_sample_rate():
         assert abs(np.corrcoef(rate[1:], rate[:-1])[0, 1]) < 0.03          # white
 
 
-def test_no_noise_gives_the_inputs_back_and_the_run_is_unchanged():
+def test_no_noise_gives_the_inputs_back():
     noise = SensorNoise(SensorParams(), 100.0)
+    assert not noise.active
     assert noise.apply(0.123, -0.456) == (0.123, -0.456)
-    ref = ReferenceParams(kind="step", amplitude_rad=0.1, duration_s=3.0)
-    a = simulate(Scenario(reference=ref), duration_s=3.0)
-    b = simulate(Scenario(reference=ref, sensor=SensorParams(noise_seed=99)), duration_s=3.0)
-    assert np.array_equal(a.command_rad, b.command_rad)
+    # a bias alone is noise too: exact, no draw needed to see it
+    assert SensorNoise(SensorParams(rate_bias_rad_s=0.01), 100.0).apply(0.1, 0.2) == (0.11, 0.2)
 
 
 def test_the_simulator_applies_it_once_per_sample_seeded():

@@ -1,10 +1,10 @@
 """A state estimator for the DMPC's internal models (not in the paper).
 
-Eq. (19) runs the internal models on the input alone: their poles (the design model's
-lightly damped short period) are poles of the closed loop whatever the plant does, and
-the measured pitch rate is not used. The estimator corrects the models each tick from the
-measured rate, so that under a plant/model mismatch those poles are replaced by the
-estimator's, which the design sets. The prediction and the law, eq. (16)-(20), are kept.
+Eq. (19) runs the internal models on the input alone and the measured pitch rate is not
+used: under a plant/model mismatch the loop's slowest poles are the design model's lightly
+damped short-period pair, moved by the mismatch. The estimator corrects the models each tick
+from the measured rate, which moves those poles by a gain the design sets (docs/dmpc.md has
+the measured poles). The prediction and the law, eq. (16)-(20), are kept.
 
 The delayed model of eq. (19) is the model of what is measured now: with the continuous
 realization (Ac, Bc, Cc) of Gmp and the integrating part K/s, its pitch rate at t_k is

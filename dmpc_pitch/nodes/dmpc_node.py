@@ -26,7 +26,7 @@ class DMPCNode(PitchControlNode):
 
     def log_gains(self, how: str) -> None:
         d, p = self.law.design, self.config[DMPCParams]
-        est = getattr(d, "estimator", None)
+        est = d.estimator
         if est is None:
             est_text = "estimator none"
         else:

@@ -15,6 +15,7 @@ from ..config.generate import dump_yaml
 from ..config.kinds import CONTROLLER_NODE, loop_nodes
 from ..config.loading import loop_configs
 from ..config.schema import shared_names
+from .search import estimator_fields
 
 
 def controller_values(kind: str, params: dict) -> dict:
@@ -26,14 +27,8 @@ def controller_values(kind: str, params: dict) -> dict:
                 "model.CLdelta_factor": float(params["design_CLdelta_factor"]),
                 "model.rho_kg_m3": float(params["design_rho_kg_m3"]),
                 "model.u_m_s": float(params["design_u_m_s"]),
-                **_estimator_values(params)}
+                **estimator_fields(params)}
     return {k: float(params[k]) for k in ("Kp", "Kr", "omega_f_rad_s", "zeta_f")}
-
-
-def _estimator_values(params: dict) -> dict:
-    from .search import estimator_fields
-
-    return estimator_fields(params)
 
 
 def tuned_document(files, kind: str, params: dict) -> dict:
