@@ -34,7 +34,7 @@ from pathlib import Path
 from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
 from .config.paths import executable
 from .config.schema import EXECUTORS, SAFETY
-from .config.topics import LOOP_TOPICS
+from .config.topics import LOOP_TOPICS, TOPICS
 from .nodes.sources import SECOND_SOURCE_LINE
 from .timing.placement import Placement, PlacementError, parse_cpus
 from .timing.proc import ThreadStat
@@ -337,7 +337,8 @@ def plan(args) -> Plan:
     ns = namespace_of(getattr(args, "namespace", None))
     # the loop's nodes: their namespace (relative topic names follow it) and the two absolute
     # topics; the recorder and the live view name the loop's topics absolutely: each remapped
-    loop_remaps = [f"__ns:={ns}", f"/clock:={ns}/clock", f"/diagnostics:={ns}/diagnostics"] if ns else []
+    absolute = (TOPICS["clock"].name, TOPICS["diagnostics"].name)
+    loop_remaps = [f"__ns:={ns}"] + [f"{t}:={ns}{t}" for t in absolute] if ns else []
     tool_remaps = [f"{t}:={ns}{t}" for t in LOOP_TOPICS] if ns else []
     commands = {}
     ns_dir = Path(tempfile.mkdtemp(prefix="dmpc_pitch_ns_")) if ns else None
@@ -378,7 +379,7 @@ def plan(args) -> Plan:
             # /pitch/true (the plant's start) is subscribed once every other publisher of the
             # loop has matched: nothing arrives late, the file is in time order
             diag = configs[CONTROLLER_NODE[law]][SAFETY].diagnostics_period_s > 0
-            waited = [t for t in LOOP_TOPICS if t != SIM_GATE and (diag or t != "/diagnostics")]
+            waited = [t for t in LOOP_TOPICS if t != SIM_GATE and (diag or t != TOPICS["diagnostics"].name)]
             commands["recorder"] += ["-p", f"start_gate:={SIM_GATE}",
                                      "-p", f"wait_publishers:={ros_param_value(waited)}",
                                      "-p", f"gate_timeout_s:={GATE_TIMEOUT_S!r}"]

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from checkout import ROOT
 
 #: name -> (file, original text, mutated text, what it breaks)
 MUTATIONS = {

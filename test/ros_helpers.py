@@ -36,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 
 from dmpc_pitch.config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG
 from dmpc_pitch.launcher import ros_param_value
 
-ROOT = Path(__file__).resolve().parents[1]
 PREFIX = ROOT / "install" / "dmpc_pitch"
 DOMAINS = range(150, 230)
 LOCK_DIR = Path(tempfile.gettempdir()) / "dmpc_pitch_domains"

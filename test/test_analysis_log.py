@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -13,7 +14,6 @@ from dmpc_pitch.analysis.log import LogError, read_log, read_raw, signal
 from dmpc_pitch.bag.synth import ImuEncoder, cdr_float64
 from dmpc_pitch.bag.writer import BagWriter
 
-ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = [ROOT / "bags" / "sample_dmpc.mcap", ROOT / "bags" / "sample_compensator.mcap"]
 TS = get_typestore(Stores.ROS2_JAZZY)
 

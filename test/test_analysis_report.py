@@ -4,14 +4,14 @@ import json
 import math
 import os
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 from cli_helpers import run_cli
 
 from dmpc_pitch.analysis import metrics
-from dmpc_pitch.analysis.log import LogError
+from dmpc_pitch.analysis.log import RECORDER_KEY, LogError
 from dmpc_pitch.analysis.report import AnalysisOptions, analyze, analyze_arrays, write_report
 from dmpc_pitch.bag.synth import ImuEncoder, cdr_float64
 from dmpc_pitch.bag.writer import BagWriter
@@ -19,7 +19,6 @@ from dmpc_pitch.config.scenario import LoopParams, Scenario
 from dmpc_pitch.core.params import TimingParams
 from dmpc_pitch.sim.closed_loop import simulate
 
-ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = {c: ROOT / "bags" / f"sample_{c}.mcap" for c in ("dmpc", "compensator")}
 
 
@@ -116,7 +115,7 @@ def synthetic(path, n=3000, Ts_ns=10_000_000, missing=(1000, 1001, 2500), steps=
             t = 1_000_000_000 + (n + j) * Ts_ns + 500_000
             w.write(cu, t + 30_000, cdr_float64(0.0), t, seq + j + 1)
         if late_history:
-            w.set_custom_data("dmpc_pitch.recorder", json.dumps(dict(clock="system", topics={
+            w.set_custom_data(RECORDER_KEY, json.dumps(dict(clock="system", topics={
                 "/fin/command": dict(from_history=late_history, history_sent_until_ns=late[-1][0])})))
     return ref_of
 

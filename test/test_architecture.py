@@ -4,8 +4,8 @@ import ast
 from pathlib import Path
 
 import pytest
+from checkout import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "dmpc_pitch"
 
 #: layer -> the package's layers it may import (besides itself); docs/architecture.md

@@ -16,8 +16,10 @@ import time
 from pathlib import Path
 
 import pytest
+from checkout import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+from dmpc_pitch.analysis.log import RECORDER_KEY
+
 PY = sys.executable
 EARLY = 150                 # ticks the 'early' publisher sends before anyone subscribes
 pytestmark = pytest.mark.ros
@@ -152,7 +154,7 @@ def recorder_stats(meta):
     import yaml
 
     return json.loads(yaml.safe_load(meta["rosbag2"]["serialized_metadata"])["custom_data"]
-                      ["dmpc_pitch.recorder"])["topics"]
+                      [RECORDER_KEY])["topics"]
 
 
 def stop(proc, sig=signal.SIGINT, timeout=30.0):

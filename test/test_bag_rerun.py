@@ -1,16 +1,15 @@
 """analysis.rerun: open-loop re-run of the sample recordings through the core laws (no ROS)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 from cli_helpers import run_cli
 
 from dmpc_pitch.analysis.log import LogError
 from dmpc_pitch.analysis.rerun import recorded_controller, rerun
 
-ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = {c: ROOT / "bags" / f"sample_{c}.mcap" for c in ("dmpc", "compensator")}
 
 

@@ -3,11 +3,11 @@
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import control as ct
 import numpy as np
 import pytest
+from checkout import ROOT
 
 from dmpc_pitch.core.actuator import Actuator, actuator_tf
 from dmpc_pitch.core.body_linear import body_rate_tf, coefficients
@@ -36,7 +36,7 @@ def test_core_never_imports_rclpy():
             " for p in (dmpc_pitch.core, dmpc_pitch.config, dmpc_pitch.timing, dmpc_pitch.sim,"
             " dmpc_pitch.analysis, dmpc_pitch.repro)"
             " for m in pkgutil.walk_packages(p.__path__, p.__name__ + '.')]")
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(Path(__file__).parents[1]))
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(ROOT))
 
 
 def test_body_coefficients_closed_form():

@@ -37,13 +37,14 @@ def test_the_demo_says_what_an_incomplete_recording_lacks(tmp_path):
     says nothing; an unreadable one says so."""
     import json as _json
 
+    from dmpc_pitch.analysis.log import RECORDER_KEY
     from dmpc_pitch.bag.writer import BagWriter
     from dmpc_pitch.demo import incomplete
 
     def write(path, topics):
         w = BagWriter(path)
         w.open()
-        w.set_custom_data("dmpc_pitch.recorder", _json.dumps(dict(clock="sim", topics=topics)))
+        w.set_custom_data(RECORDER_KEY, _json.dumps(dict(clock="sim", topics=topics)))
         w.close()
         return path
 

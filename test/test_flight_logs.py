@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 from cli_helpers import run_cli
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -28,7 +29,6 @@ from dmpc_pitch.bag.writer import BagWriter
 from dmpc_pitch.core.frames import frd_to_flu, ned_frd_to_enu_flu, pitch_ned_frd_rad
 from dmpc_pitch.core.telemetry import TelemetryFilter, theta_from_quaternion, theta_from_quaternions
 
-ROOT = Path(__file__).resolve().parents[1]
 ULOG = ROOT / "test" / "data" / "px4_sample_20s.ulg"
 SAMPLE = ROOT / "bags" / "sample_dmpc.mcap"
 TS = get_typestore(Stores.ROS2_JAZZY)

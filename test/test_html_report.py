@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 
 from dmpc_pitch.analysis import html as report_html
 from dmpc_pitch.analysis.report import AnalysisOptions, write_report
 
-ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = [ROOT / "bags" / "sample_dmpc.mcap", ROOT / "bags" / "sample_compensator.mcap"]
 
 

@@ -3,16 +3,15 @@ installed into share/dmpc_pitch/layouts, and every plotted series exists in a re
 
 import json
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
+from checkout import ROOT
 
 from dmpc_pitch.analysis import layouts
 from dmpc_pitch.analysis.log import read_log, signal
 from dmpc_pitch.config.topics import LOOP_TOPICS
 
-ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "bags" / "sample_dmpc.mcap"
 
 

@@ -12,14 +12,14 @@ other topics' publishers have matched it.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
+from checkout import ROOT
 from ros_helpers import procs, ros_domain  # noqa: F401 (fixtures)
 
 pytestmark = pytest.mark.ros
 
-ROOT = Path(__file__).resolve().parents[1]
+
 NOMINAL = str(ROOT / "config" / "dmpc_nominal.yaml")
 
 

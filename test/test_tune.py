@@ -9,11 +9,11 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from checkout import ROOT
 
 from dmpc_pitch.analysis.margins import fast_margins, margins, scenario_loop
 from dmpc_pitch.config.scenario import Scenario
@@ -32,7 +32,6 @@ from dmpc_pitch.tune.search import (
 )
 from dmpc_pitch.tune.uncertainty import UncertaintyParams, plant_of, plants, sample_set
 
-ROOT = Path(__file__).resolve().parents[1]
 BASE = Scenario(timing=TimingParams(physics_rate_hz=400.0))
 #: a search small enough for a test (a few seconds)
 TINY = ["--popsize", "2", "--maxiter", "1", "--search-samples", "2", "--samples", "4", "--rounds", "1",

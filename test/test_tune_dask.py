@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from checkout import ROOT
 
 from dmpc_pitch.config.scenario import Scenario
 from dmpc_pitch.core.params import TimingParams
@@ -90,7 +91,6 @@ def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
     import subprocess
     import sys
     import time
-    from pathlib import Path
 
     import psutil
 
@@ -101,7 +101,7 @@ def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
     with open(err_path, "w") as err:
         # SIGINT at its default in the child (a test run started in the background ignores it)
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True,
-                             cwd=Path(__file__).resolve().parents[1],
+                             cwd=ROOT,
                              env=dict(os.environ, PYTHONUNBUFFERED="1"),
                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509
         try:

@@ -4,10 +4,9 @@ as the tuner's batch prediction (within 1 %; in fact to rounding)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from checkout import ROOT
 from ros_helpers import procs, ros_domain, run_loop  # noqa: F401 (fixtures)
 
 from dmpc_pitch.analysis.metrics import step_metrics
@@ -16,7 +15,7 @@ from dmpc_pitch.tune import cli as tune_cli
 
 pytestmark = pytest.mark.ros
 
-ROOT = Path(__file__).resolve().parents[1]
+
 DURATION_S = 12.0
 SS_WINDOW_S = 3.0
 

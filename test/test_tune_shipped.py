@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from checkout import ROOT
 
 from dmpc_pitch.config.build import scenario_from_configs
 from dmpc_pitch.config.kinds import CONTROLLER_NODE
@@ -20,7 +21,6 @@ from dmpc_pitch.tune.requirements import RequirementParams
 from dmpc_pitch.tune.search import SearchParams, base_params, evaluate_design, make_problem
 from dmpc_pitch.tune.uncertainty import UncertaintyParams, sample_set
 
-ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("dmpc", "compensator")
 #: Monte Carlo points checked here (besides the nominal point and the corners)
 SAMPLES = 12

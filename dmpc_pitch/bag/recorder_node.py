@@ -25,8 +25,9 @@ import sys
 import time
 from collections import deque
 
+from ..analysis.log import RECORDER_KEY
 from ..config.schema import RecorderParams
-from ..config.topics import LOOP_TOPICS
+from ..config.topics import LOOP_TOPICS, TOPICS
 from ..nodes.base import DescribedNode, run
 from ..nodes.msgs import message_class
 from ..nodes.spin import NATIVE_ERRORS, SubscriptionPoller
@@ -36,7 +37,7 @@ from .sequence import SequenceTracker
 from .simclock import SimClockMap
 from .writer import create_unique, embedded_stamp_ns
 
-CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+CLOCK_TYPE = TOPICS["clock"].msgtype
 SWITCH_S = 2.0           # old and new subscription side by side when the QoS is changed
 WAIT_S = 0.1             # longest sleep without data (chunk age, sim-time placing, graph)
 
@@ -67,10 +68,11 @@ class Recorder(DescribedNode):
             self.types[topic] = msgtype
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         # sim time comes from our own /clock subscription; not written unless wanted
-        self.time_only = {"/clock"} if self.sim_time and "/clock" not in topics else set()
+        clock = TOPICS["clock"].name
+        self.time_only = {clock} if self.sim_time and clock not in topics else set()
         self.wanted = topics + sorted(self.time_only)
         if self.time_only:
-            self.types["/clock"] = CLOCK_TYPE
+            self.types[clock] = CLOCK_TYPE
         self.failed: str | None = None
         self.conns = {}
         self.subs = {}
@@ -382,7 +384,7 @@ class Recorder(DescribedNode):
             print(f"recorder: {self.failed}; recording stopped, complete chunks kept "
                   f"(dmpc-pitch finish-bag {self.path})", file=sys.stderr)
             return 1
-        self.writer.set_custom_data("dmpc_pitch.recorder", json.dumps(dict(
+        self.writer.set_custom_data(RECORDER_KEY, json.dumps(dict(
             clock="sim" if self.sim_time else "system", topics=stats,
             written=written, log_time="receive time",
             publish_time="stamp carried, else send time (sim: the /clock value then)")))

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
+from ..analysis.log import RECORDER_KEY
 from .errors import BagError
 from .writer import MCAP_MAGIC, START_RECORD, BagWriter
 
@@ -188,7 +189,7 @@ def rewrite(salvage: Salvage, dest: Path, source_name: str = "") -> int:
             writer.write(conns[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
         start = salvage.metadata.get(START_RECORD)
         if start is not None:                  # what the recorder said at the start: clock, topics
-            writer.set_custom_data("dmpc_pitch.recorder", json.dumps({**json.loads(start["json"]),
+            writer.set_custom_data(RECORDER_KEY, json.dumps({**json.loads(start["json"]),
                                                                       "repaired": True}))
         writer.set_custom_data("dmpc_pitch.finish_bag", json.dumps(dict(
             source=source_name, recovered_messages=len(salvage.messages),

@@ -37,10 +37,13 @@ import numpy as np
 from rclpy.duration import Duration
 
 from ..config.schema import ReplayParams
+from ..config.topics import TOPICS
 from ..nodes.base import DescribedNode, run
 from ..nodes.msgs import message_class
 from .errors import BagError
 from .qos import to_rclpy
+
+CLOCK = TOPICS["clock"].name
 
 
 class Replay(DescribedNode):
@@ -62,8 +65,8 @@ class Replay(DescribedNode):
 
         from ..analysis.log import LogError, read_raw
 
-        if self.clock and "/clock" in topics:
-            topics = [t for t in topics if t != "/clock"]
+        if self.clock and CLOCK in topics:
+            topics = [t for t in topics if t != CLOCK]
         try:
             self.raw = read_raw(self.bag, topics or None)      # all in memory, log-time order
         except LogError as exc:
@@ -71,7 +74,7 @@ class Replay(DescribedNode):
         self.pubs = {}
         self.topics = []
         for cid, (ch, msgtype) in sorted(self.raw.channels.items(), key=lambda kv: kv[1][0].topic):
-            if self.clock and ch.topic == "/clock":
+            if self.clock and ch.topic == CLOCK:
                 continue
             offered = parse_qos(ch.metadata.get("offered_qos_profiles", ""))
             qos = to_rclpy(offered[0]) if offered else 10
@@ -81,7 +84,7 @@ class Replay(DescribedNode):
         if self.clock:
             from rosgraph_msgs.msg import Clock
 
-            self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+            self.clock_pub = self.create_publisher(Clock, CLOCK, 10)
         raw = self.raw
         t = raw.log_time_ns
         if self.order == "sent":

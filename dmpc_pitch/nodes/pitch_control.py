@@ -72,7 +72,8 @@ class PitchControlNode(GraphNode):
         diag_s = self.config[SAFETY].diagnostics_period_s
         if diag_s > 0:
             # transient-local: a recorder that matches late still gets the first reports
-            self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", publisher_qos(10))
+            self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"].name,
+                                                  publisher_qos(10))
             self.diag_name = f"{self.get_name()}: telemetry and failsafe"
             self.diag_timer = self.create_timer(diag_s, self.publish_diagnostics)
         self.timer = self.aligned_timer(self.Ts_ns, self.on_tick)
