@@ -23,6 +23,8 @@ SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml 
 # tests that must run alone (pytest marker serial: a real-time loop pinned to one CPU, busy
 # processes); each worker holds a ROS domain of its own (test/conftest.py)
 PARALLEL := -n 2 --dist loadfile
+# every full run lists its slowest tests, so each CI log says where the time went
+DURATIONS := --durations=25
 # the quick tier (make check): the ROS-free tests and one graph smoke test per law;
 # test/mutations.py reads this list
 QUICK := test/test_architecture.py test/test_core_blocks.py test/test_dmpc.py test/test_laws.py \
@@ -66,8 +68,8 @@ browser:
 
 test: install browser
 	$(VENV)/bin/ruff check .
-	$(VPY) -m pytest -q $(PARALLEL) -m "not serial"
-	$(VPY) -m pytest -q -m serial
+	$(VPY) -m pytest -q $(DURATIONS) $(PARALLEL) -m "not serial"
+	$(VPY) -m pytest -q $(DURATIONS) -m serial
 
 # the edit loop: lint, the core's tests and a graph smoke test (about a minute)
 check: install
@@ -83,8 +85,8 @@ mutations: install
 LOAD ?= 4
 test-load: install browser
 	$(VENV)/bin/ruff check .
-	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(PARALLEL) -m "not serial"
-	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q -m serial
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(DURATIONS) $(PARALLEL) -m "not serial"
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(DURATIONS) -m serial
 
 lint: $(VENV)/.deps
 	$(VENV)/bin/ruff check .
