@@ -47,6 +47,10 @@ def add_arguments(parser) -> None:
                         help="runs the baseline is timed on, scaled to --runs (core: 100)")
     parser.add_argument("--quick", action="store_true",
                         help="short runs (core: 100 runs x 10 s, baseline on 10)")
+    parser.add_argument_group("controller suite").add_argument(
+        "--flight", default=None, metavar="FILE",
+        help="also feed the controller this recorded flight's Imu stream, at its own sample "
+             "intervals (MCAP, rosbag2 sqlite3 or PX4 ULog)")
     from .bench import graph_bench
 
     graph_bench.add_suite_arguments(parser.add_argument_group(

@@ -442,3 +442,37 @@ def test_the_fast_decoder_equals_rosbags_on_random_and_damaged_messages():
         want = [getattr(getattr(m, part), idx) if not idx.isdigit() else getattr(m, part)[int(idx)]
                 for m in good]
         assert np.array_equal(fields[name], want), name
+
+
+def test_the_controller_bench_feeds_a_flight_at_its_own_timing(tmp_path):
+    """``bench --only controller --flight``: the flight's own Imu samples, in stamp order,
+    at their own intervals; a recording without an Imu is one line naming it."""
+    import numpy as np
+
+    from dmpc_pitch.analysis.ulog import imu_fields, read_ulog
+    from dmpc_pitch.bench.controller_bench import Flight
+
+    fl = Flight(str(ULOG))
+    ref = imu_fields(read_ulog(ULOG))
+    stamp = np.asarray(ref["stamp_ns"], dtype=np.int64)
+    assert len(fl.offset_s) == np.unique(stamp).size
+    assert fl.offset_s[0] == 0.0 and np.all(np.diff(fl.offset_s) > 0)
+    assert fl.offset_s[-1] == pytest.approx((stamp.max() - stamp.min()) * 1e-9)
+    assert fl.rate_hz == pytest.approx(1e9 / np.median(np.diff(np.unique(stamp))))
+    i = len(fl.offset_s) // 2
+    j = int(np.searchsorted(stamp, stamp.min() + round(fl.offset_s[i] * 1e9)))
+    assert fl.values[i][3] == ref["orientation.w"][j] and fl.values[i][5] == ref["angular_velocity.y"][j]
+    from sensor_msgs.msg import Imu
+
+    m = Imu()
+    fl.set(m, i)
+    assert (m.orientation.w, m.angular_velocity.y) == (fl.values[i][3], fl.values[i][5])
+    no_imu = tmp_path / "no_imu.mcap"
+    from dmpc_pitch.bag.writer import BagWriter
+
+    w = BagWriter(no_imu)
+    w.open()
+    w.close()
+    with pytest.raises(RuntimeError, match=r"--flight .*no_imu.mcap: expected a recording with a "
+                                           r"sensor_msgs/msg/Imu topic"):
+        Flight(str(no_imu))

@@ -16,6 +16,12 @@ Figures, over the feeding window:
   relay (every output carries its sample's stamp) and, at 100 Hz Imu (each sample a law
   tick), the controller (its command matched to the last sample published before it).
 
+With ``--flight FILE`` (an MCAP or rosbag2 recording, a rosbag2 sqlite3 directory or a
+PX4 ULog: what ``dmpc-pitch analyze`` reads) one more case per condition feeds the flight's
+own Imu stream instead: its attitudes and rates, at its own sample intervals (restamped
+at publication, so the stamps are the bench's clock), for ``--duration`` seconds or the
+flight's length, whichever is shorter.
+
 Aims (the deployed controller): CPU <= 1.15x the relay, in-node p99 <= 0.3 ms idle,
 end-to-end p99 within 0.2 ms of the relay's.
 """
@@ -40,6 +46,44 @@ from ..timing.stats import percentile
 from .load import BusyLoad, load_average
 
 RATES_HZ = (100.0, 250.0, 1000.0)
+
+
+class Flight:
+    """A recorded Imu stream to feed: offsets from its first sample [s], attitudes, rates."""
+
+    def __init__(self, path: str):
+        import numpy as np
+
+        from ..analysis.log import LogError, read_log
+
+        try:
+            log = read_log(path)
+        except LogError as exc:
+            raise RuntimeError(f"--flight {path}: cannot read it: {exc}") from None
+        topics = log.topics_of_type("sensor_msgs/msg/Imu")
+        if not topics:
+            raise RuntimeError(f"--flight {path}: expected a recording with a sensor_msgs/msg/Imu "
+                               f"topic; it has {', '.join(sorted(log.available)) or 'no topics'}")
+        s = log.get(topics[0])
+        stamp = np.asarray(s.stamp_ns, dtype=np.int64)
+        order = np.argsort(stamp, kind="stable")
+        stamp = stamp[order]
+        fields = {k: np.asarray(v)[order] for k, v in s.fields.items()}
+        keep = np.concatenate(([True], np.diff(stamp) > 0))        # one sample per stamp
+        if keep.sum() < 2:
+            raise RuntimeError(f"--flight {path}: {topics[0]} has fewer than two samples")
+        self.name = f"{Path(path).name} {topics[0]}"
+        self.offset_s = ((stamp[keep] - stamp[keep][0]) * 1e-9).tolist()
+        zero = np.zeros(stamp.size)
+        self.values = list(zip(*(np.asarray(fields.get(k, zero), dtype=float)[keep].tolist() for k in (
+            "orientation.x", "orientation.y", "orientation.z", "orientation.w",
+            "angular_velocity.x", "angular_velocity.y", "angular_velocity.z")), strict=True))
+        self.rate_hz = 1.0 / float(np.median(np.diff(self.offset_s)))
+
+    def set(self, m, i: int) -> None:
+        """Sample ``i``'s attitude and rates into Imu message ``m``."""
+        o, w = m.orientation, m.angular_velocity
+        o.x, o.y, o.z, o.w, w.x, w.y, w.z = self.values[i]
 
 
 def start_controller(stats: Path, log, env: dict, prefix: list[str] = ()) -> subprocess.Popen:
@@ -76,14 +120,15 @@ def _ms(values_ns) -> tuple[float, float, float]:
     return percentile(v, 50) * 1e-6, percentile(v, 99) * 1e-6, max(v) * 1e-6
 
 
-def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list[str]) -> dict:
+def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list[str],
+          flight: Flight | None = None) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import Imu
     from std_msgs.msg import Float64
 
-    tag = f"{int(rate_hz)}"
+    tag = f"{int(rate_hz)}" + ("_flight" if flight else "")
     stats, relay_stats = work / f"controller_{tag}.json", work / f"relay_{tag}.json"
     logs = [open(work / f"{n}_{tag}.log", "w") for n in ("controller", "relay")]  # noqa: SIM115
     ctl = start_controller(stats, logs[0], env, prefix)
@@ -116,6 +161,8 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
         m = Imu()
         m.orientation.w = 1.0
         m.header.frame_id = "imu_link"
+        if flight is not None:
+            flight.set(m, 0)                           # the warm-up holds the flight's first sample
         f = Float64()
         period = 1.0 / rate_hz
         every = max(1, int(round(rate_hz / 100.0)))
@@ -131,8 +178,15 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
         c0, r0 = cpu_s(ctl.pid) or 0.0, cpu_s(relay.pid) or 0.0
         t0 = time.monotonic()
         k = 0
+        n_flight = len(flight.offset_s) if flight is not None else 0
         while (now := time.monotonic()) - t0 < duration_s:
-            target = t0 + k * period
+            if flight is not None:
+                if k >= n_flight:
+                    break
+                target = t0 + flight.offset_s[k]
+                flight.set(m, k)
+            else:
+                target = t0 + k * period
             if now < target:
                 time.sleep(target - now)
             ns = time.time_ns()
@@ -161,7 +215,8 @@ def _case(rate_hz: float, duration_s: float, work: Path, env: dict, prefix: list
                            f"({relay.returncode}); logs in {work}")
     c_stats = json.loads(stats.read_text())
     raw = c_stats["raw"]["samples"].get("arrival_to_command", {"values": [], "times": []})
-    in_ctl = raw["values"][-int(duration_s * 100):]                    # the feeding window's
+    in_window = sum(1 for r in got_cmd if r <= end_ns)                 # commands of the feeding window
+    in_ctl = raw["values"][-in_window:] if in_window else []
     in_relay = json.loads(relay_stats.read_text())["arrival_to_out_ns"][-len(sent_ns):]
     e2e_relay = [r - int(round(s * 1e9)) for r, s in got_relay if r <= end_ns]
     e2e_ctl = []
@@ -196,6 +251,15 @@ def run(args) -> int:
         if prefix is not None and os.access("/proc/self", os.R_OK):
             conditions.append((f"beside {load_n} busy, rt {rt}", load_n, prefix))
     rates = RATES_HZ[:1] if args.quick else RATES_HZ
+    flight = None
+    if getattr(args, "flight", None):
+        try:
+            flight = Flight(args.flight)
+        except RuntimeError as exc:
+            print(f"  {exc}", file=sys.stderr, flush=True)
+            return 2
+        print(f"  flight: {flight.name}, {len(flight.offset_s)} samples over "
+              f"{flight.offset_s[-1]:.1f} s, median rate {flight.rate_hz:.1f} Hz", flush=True)
     print(f"  {duration:g} s per case; load average {load_average()} at the start; "
           f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}", flush=True)
     print(f"  {'condition':<22} {'Imu':>6} | {'CPU ctl':>7} {'relay':>6} {'ratio':>5} | "
@@ -205,17 +269,19 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="dmpc_pitch_controller_bench_") as work:
         for name, n, prefix in conditions:
             with BusyLoad(n):
-                for rate in rates:
+                cases = [(rate, None) for rate in rates] + ([(flight.rate_hz, flight)] if flight else [])
+                for rate, fl in cases:
+                    label = f"{name}{', flight' if fl else ''}"
                     try:
-                        r = _case(rate, duration, Path(work), env, prefix)
+                        r = _case(rate, duration, Path(work), env, prefix, fl)
                     except (RuntimeError, OSError) as exc:
-                        print(f"  {name:<22} {rate:>6.0f} failed: {exc}", flush=True)
+                        print(f"  {label:<22} {rate:>6.0f} failed: {exc}", flush=True)
                         status = 1
                         continue
                     ratio = r["ctl_cpu"] / r["relay_cpu"] if r["relay_cpu"] > 0 else float("nan")
                     ic, ir, ec, er = r["in_ctl"], r["in_relay"], r["e2e_ctl"], r["e2e_relay"]
                     e2e_c = f"{ec[0]:.3f}/{ec[1]:.3f}" if ec[0] == ec[0] else "-"
-                    print(f"  {name:<22} {rate:>6.0f} | {r['ctl_cpu']:>6.1f}% {r['relay_cpu']:>5.1f}% "
+                    print(f"  {label:<22} {rate:>6.0f} | {r['ctl_cpu']:>6.1f}% {r['relay_cpu']:>5.1f}% "
                           f"{ratio:>5.2f} | {ic[0]:>8.3f} {ic[1]:>8.3f} {ic[2]:>8.3f} | "
                           f"{ir[0]:>6.3f} {ir[1]:>6.3f} {ir[2]:>6.3f} | {e2e_c:>15} | "
                           f"{er[0]:.3f}/{er[1]:.3f}", flush=True)
