@@ -621,13 +621,15 @@ def test_controller_against_a_replayed_flight(tmp_path, procs):
     import_ulog(ROOT / "test" / "data" / "px4_sample_20s.ulg", bag)
     n_imu = len(read_log(bag, topics={"/imu": ()}).get("/imu"))
     cfg = overlay(tmp_path, "alone", {"controller": {"Tr_s": 1.0, "safety.diagnostics_period_s": 0.25}})
-    procs.node("controller", "controller", params=[cfg])
+    # both at the loops' real-time priority: the log's own 76 ms gap leaves the watchdog (100 ms)
+    # 24 ms, which a replay at normal priority beside busy processes overran once
+    procs.node("controller", "controller", params=[cfg], prefix=RT)
     peer = Peer()
     try:
         wait_subscribed(peer, procs, "controller")
         procs.start("replay", py("dmpc_pitch.bag.replay_node", "--ros-args", "-p", f"bag:={bag}",
                                  "-p", "topics:=['/imu', '/pitch/reference']",
-                                 "-p", "wait_for_subscribers_s:=10.0"))
+                                 "-p", "wait_for_subscribers_s:=10.0"), prefix=RT)
         assert peer.spin_until(lambda: not procs.alive("replay"), 120.0), procs.log("replay")[-1000:]
         peer.spin_for(1.0)
     finally:
