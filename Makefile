@@ -32,7 +32,7 @@ QUICK := test/test_architecture.py test/test_core_blocks.py test/test_dmpc.py te
 	test/test_batch.py test/test_body_nonlinear.py test/test_metrics.py test/test_margins.py \
 	test/test_msgs.py test/test_analysis_log.py test/test_flight_logs.py test/test_bag_sequence.py \
 	test/test_realtime_rules.py test/test_tune_batch.py test/test_bag_writer.py test/test_estimator.py \
-	test/test_sensor_noise.py \
+	test/test_sensor_noise.py test/test_tick_grid.py test/test_reference_shaper.py \
 	test/test_graph.py::test_step_through_the_graph_reaches_the_reference_and_equals_offline
 
 $(VENV)/.deps: requirements.txt

@@ -14,7 +14,9 @@ from dmpc_pitch.core.supervisor import (
     OK,
     RECOVERING,
     RUNNING,
+    WAITING,
     WARN,
+    Mode,
     Supervisor,
     SupervisorParams,
     TakeOverWait,
@@ -81,7 +83,7 @@ def test_reference_envelope_and_rate_limit():
     refs = []
     for k in range(60):
         sup.on_imu(sample(k * TS_NS), k * TS_NS)
-        refs.append(sup._ref)
+        refs.append(sup.shaper.last_rad)
     steps = np.diff([0.0, *refs])
     assert np.all(np.abs(steps) <= 1.0 * 0.01 + 1e-15)          # rate limit per stamp step
     assert refs[-1] == pytest.approx(0.3) and max(refs) <= 0.3   # envelope
@@ -282,6 +284,31 @@ def test_output_is_always_finite_and_limited_even_from_a_broken_law():
     assert all(math.isfinite(u) and abs(u) <= LIMIT for u in got)
     assert got[:3] == [-0.01] * 3 and sup.counts["law_faults"] == 25
     assert sup.health().level == WARN
+
+
+def test_modes_are_seen_as_the_four_states():
+    """The modes of the table (core.supervisor.Mode) as callers see them: held at the start
+    and from a take-over position are waiting, too slow is failsafe; a law fault while
+    running leaves the state and makes a restart pending, done at the next tick."""
+    held = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, SupervisorParams(startup_timeout_s=0.5))
+    held.on_timer(0)
+    assert held.mode is Mode.WAITING and held.on_timer(51 * TS_NS) == 0.0
+    assert held.mode is Mode.HELD_AT_START and held.state == WAITING == held.values()["state"]
+    taken = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01)
+    taken.take_over(0.02)
+    assert taken.mode is Mode.FROM_POSITION and taken.state == WAITING
+    sup = Supervisor(BadLaw([0.01, math.nan, 0.01]), LIMIT, 0.01)
+    sup.on_imu(sample(0), 0)
+    assert sup.mode is Mode.RUNNING and not sup.restart_pending
+    assert sup.on_imu(sample(TS_NS), TS_NS) == 0.0                 # the fault: the safe value
+    assert sup.state == RUNNING and sup.restart_pending
+    assert sup.on_imu(sample(2 * TS_NS), 2 * TS_NS) == pytest.approx(0.005)   # slewed
+    assert sup.mode is Mode.RECOVERING and not sup.restart_pending and sup.counts["recoveries"] == 1
+    slow = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01)  # 20 Hz < min_rate_hz 60
+    for k in range(5):
+        slow.on_imu(sample(k * 5 * TS_NS), k * 5 * TS_NS)
+    assert slow.mode is Mode.TOO_SLOW and slow.state == FAILSAFE == slow.values()["state"]
+    assert slow.health().message.startswith("telemetry too slow")
 
 
 def test_saturation_time_and_warning():

@@ -1,20 +1,23 @@
 """Supervisor: the safety layer between telemetry and the control law (docs/telemetry.md).
 
-    Imu sample -> TelemetryFilter -> law tick? -> reference envelope / rate limit -> law -> clamp
+    Imu sample -> TelemetryFilter -> law tick? (TickGrid) -> reference envelope / rate limit
+    (ReferenceShaper) -> law -> clamp
 
 - The law runs at its design period Ts whatever the telemetry rate. Law ticks lie on a
   grid t_k = t_0 + k Ts of the sample stamps (t_0: the first valid sample after a (re)start);
   tick k is computed with the first valid sample whose stamp is at least t_k - tol
   (tol = min(Ts / 4, half the sample period), for stamp jitter), at once when it arrives (no
-  timer period of latency). Faster telemetry: the samples in between only feed the
-  telemetry filter (validation, the integrated pitch, the rate meter). Slower telemetry:
+  timer period of latency); the grid's arithmetic is ``core.tick_grid.TickGrid``. Faster
+  telemetry: the samples in between only feed the telemetry filter (validation, the
+  integrated pitch, the rate meter). Slower telemetry:
   a sample that completes n > 1 ticks advances the law n - 1 times with the held command
   first (its models stay on the actuator's time line), then computes; health WARNs while
   the measured rate is below the law rate, and below ``telemetry.min_rate_hz`` the fins
   go to the safe value (FAILSAFE) until the rate is back.
 
 - The reference is clamped to [ref_min_rad, ref_max_rad] and its change per sample to
-  ref_rate_max_rad_s times the stamp step; a non-finite reference is refused.
+  ref_rate_max_rad_s times the stamp step; a non-finite reference is refused
+  (``core.reference_shaper.ReferenceShaper``; the supervisor counts what it did).
 - Watchdog (``on_timer``, on the node's clock): no valid telemetry for more than
   ``watchdog_periods`` periods -> the command is ``safe_command_rad`` and the state is
   FAILSAFE (counted as a trip).
@@ -33,7 +36,8 @@
 - One command per law tick at most: a refused sample gives none (the watchdog gives the
   safe value when valid telemetry stops). In lockstep (sim time) every tick must have its
   command: a refused sample then completes its ticks with the held command.
-- State changes are ``events`` (level, text) the node logs once each.
+- State changes are ``events`` (level, text) the node logs once each. The supervisor's
+  modes and what moves it between them: ``Mode`` (its table); callers see four states.
 - The output is ALWAYS finite and within +-limit_rad: a final clamp, and a non-finite
   value or a failing law gives the safe value (the law is re-initialised).
 """
@@ -42,14 +46,87 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 
 from .limits import check_limit, clamp_fin
 from .params import ParameterError, Params, spec
+from .reference_shaper import ReferenceShaper
 from .telemetry import ImuSample, RateMeter, TelemetryFilter, TelemetryParams, TelemetrySample, Verdict
+from .tick_grid import TickGrid
 
 WAITING, RUNNING, FAILSAFE, RECOVERING = "waiting", "running", "failsafe", "recovering"
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+
+
+class Mode(Enum):
+    """The supervisor's mode; ``state`` is the one of the four states callers see.
+
+    ======================  ==========  ==================================================
+    mode                    state       meaning; event -> next mode
+    ======================  ==========  ==================================================
+    WAITING                 waiting     never ran, no command given yet (``u_rad`` None).
+                                        ``take_over`` -> FROM_POSITION; a refused sample
+                                        in lockstep (the safe value) -> FROM_POSITION;
+                                        start-up timeout -> HELD_AT_START; first valid
+                                        sample on a tick -> RUNNING.
+    FROM_POSITION           waiting     never ran; the fins are at a position the law did
+                                        not give (a take-over, or the safe value of a
+                                        refused sample in lockstep); after the start-up
+                                        timeout they slew to the safe value. First valid
+                                        sample on a tick: the law restarts at ``u_rad``
+                                        -> RECOVERING (slewed).
+    HELD_AT_START           waiting     never ran; the start-up timeout sent the fins from
+                                        rest to the safe value. First valid sample on a
+                                        tick: the law starts at the safe value as without
+                                        the timeout -> RUNNING (not slewed).
+    RUNNING                 running     the law's command. Watchdog -> FAILSAFE (a trip);
+                                        rate below min_rate_hz -> TOO_SLOW; a law fault or
+                                        a time-base change: restart pending (below).
+    RECOVERING              recovering  the command slews from the last one to the law's.
+                                        It meets it (on the restart's own sample too) ->
+                                        RUNNING; watchdog -> FAILSAFE (a trip); rate too
+                                        low -> TOO_SLOW; a law fault or a time-base
+                                        change: restart pending.
+    FAILSAFE                failsafe    no valid telemetry (watchdog): the safe value.
+                                        Rate too low -> TOO_SLOW; valid sample on a tick:
+                                        the law restarts at ``u_rad`` -> RECOVERING.
+    TOO_SLOW                failsafe    telemetry below min_rate_hz: the safe value on
+                                        every tick (the watchdog keeps this mode). Rate
+                                        back -> FAILSAFE, and that sample goes on as
+                                        there (-> RECOVERING).
+    ======================  ==========  ==================================================
+
+    Restart pending (``Supervisor.restart_pending``, RUNNING and RECOVERING only): a law
+    fault (the safe value was given) or a change of the telemetry's time base; the next
+    law tick restarts the law at ``u_rad`` -> RECOVERING. In a waiting mode a time-base
+    change only restarts the grid and the rate meter (the law has not run); in FAILSAFE
+    and TOO_SLOW the restart is due anyway. A waiting mode -> TOO_SLOW is possible in lockstep only (the
+    rate meter needs four valid samples; in real time the first valid one is on a tick
+    and ends the wait).
+    """
+
+    WAITING = "waiting"
+    FROM_POSITION = "waiting from a fin position"
+    HELD_AT_START = "held at the safe value from the start"
+    RUNNING = "running"
+    RECOVERING = "recovering"
+    FAILSAFE = "failsafe"
+    TOO_SLOW = "failsafe: telemetry too slow"
+
+    @property
+    def state(self) -> str:
+        """waiting, running, failsafe or recovering."""
+        return _STATE[self]
+
+
+_STATE = {Mode.WAITING: WAITING, Mode.FROM_POSITION: WAITING, Mode.HELD_AT_START: WAITING,
+          Mode.RUNNING: RUNNING, Mode.RECOVERING: RECOVERING, Mode.FAILSAFE: FAILSAFE,
+          Mode.TOO_SLOW: FAILSAFE}
+#: waiting with a command out that the law did not give
+_WAITING_GIVEN = frozenset((Mode.FROM_POSITION, Mode.HELD_AT_START))
+#: the modes whose next law tick restarts the law at u_rad (besides a restart pending)
+_RESTART_FROM_U = frozenset((Mode.FROM_POSITION, Mode.FAILSAFE, Mode.TOO_SLOW))
 
 
 @dataclass(frozen=True)
@@ -146,7 +223,8 @@ class Supervisor:
     ``law`` is a ``core.laws.ControlLaw``; the supervisor never asks which one. The node
     calls ``on_imu`` / ``on_pitch`` / ``set_reference`` per message and ``on_timer`` per
     period; times are the node's clock [ns] except the sample stamps, which give the law's
-    time line. ``lockstep``: every law tick must get a command (sim time).
+    time line. ``lockstep``: every law tick must get a command (sim time). ``mode``: where
+    it is (``Mode``, its table); ``state``: the four states callers see.
     """
 
     def __init__(self, law, limit_rad: float, Ts_s: float, p: SupervisorParams | None = None,
@@ -166,19 +244,15 @@ class Supervisor:
         self.filter = TelemetryFilter(telemetry)
         self.tp = self.filter.p
         self.rate = RateMeter()
-        self.state = WAITING
+        self.grid = TickGrid(self.Ts_ns, lockstep)
+        self.shaper = ReferenceShaper(self.p.ref_min_rad, self.p.ref_max_rad, self.p.ref_rate_max_rad_s)
+        self.mode = Mode.WAITING
+        self.restart_pending = False              # RUNNING / RECOVERING: the next tick restarts the law
         self.u_rad: float | None = None          # last command given out
-        self._safe_given = False                  # a safe command was given since the law ran
-        self._held_from_rest = False              # start-up timeout: fins at the safe value from rest
         self._silence_warned = False              # "still no telemetry" said (never a sample)
-        self._rate_low = False                    # FAILSAFE because the telemetry rate is too low
-        self._ref_in = 0.0
-        self._ref: float | None = None
         self._prev: TelemetrySample | None = None  # the sample of the last law tick
         self._start_ns: int | None = None
         self._last_valid_ns: int | None = None    # node clock of the last valid sample
-        self._tick0_ns: int | None = None         # t_0 of the law's tick grid (stamps)
-        self._next_tick = 0                       # index of the next tick due
         self._resyncs = 0
         self._sat_run_ns = 0
         self._offset_warned = False
@@ -192,6 +266,11 @@ class Supervisor:
         self.last_reason: str | None = None       # why the last Imu sample was refused (None: taken)
         self.events: list[tuple[int, str]] = []   # state changes to log: (level, text)
         self._window: dict = {}
+
+    @property
+    def state(self) -> str:
+        """waiting, running, failsafe or recovering (``Mode.state``)."""
+        return self.mode.state
 
     # -- events ------------------------------------------------------------------------------
     def _event(self, level: int, text: str) -> None:
@@ -210,10 +289,9 @@ class Supervisor:
     # -- inputs ----------------------------------------------------------------------------
     def set_reference(self, value_rad: float) -> bool:
         """A new reference value [rad]; a non-finite one is refused (the last one is kept)."""
-        if not (isinstance(value_rad, (int, float)) and math.isfinite(value_rad)):
+        if not self.shaper.request(value_rad):
             self.counts["reference_rejected"] += 1
             return False
-        self._ref_in = float(value_rad)
         return True
 
     def on_pitch(self, value_rad: float, arrival_ns: int) -> Verdict:
@@ -225,52 +303,32 @@ class Supervisor:
         commands slew from it and the law starts at its equilibrium, as after a trip."""
         if self.u_rad is None and math.isfinite(applied_rad):
             self.u_rad = clamp_fin(applied_rad, self.limit_rad, self.p.safe_command_rad)
-            self._safe_given = True
+            self.mode = Mode.FROM_POSITION
 
     def held_for_takeover(self) -> None:
         """A sample not given to the law: the node waits for the fin position
         (``TakeOverWait``); counted, so that received = accepted + rejected + held."""
         self.counts["takeover_held"] += 1
 
-    # -- the tick grid -----------------------------------------------------------------------
+    # -- the tick grid (core.tick_grid) --------------------------------------------------------
     def _ticks_at(self, stamp_ns: int, dt_ns: int | None) -> int:
-        """How many law ticks a sample stamped ``stamp_ns`` completes (0: between ticks).
-
-        A tick is due from t_k - tol: tol = min(Ts / 4, half the source's sample period),
-        which takes stamp jitter (fast telemetry) without completing a tick early (slow).
-        """
-        if self._tick0_ns is None:
-            return 1
-        src = self.rate.source_rate_hz()
-        period = int(1e9 / src) if src else (dt_ns or self.Ts_ns)
-        tol = min(self.Ts_ns // 4, period // 2)
-        k_last = (stamp_ns + tol - self._tick0_ns) // self.Ts_ns
-        return max(0, k_last - self._next_tick + 1)
-
-    def _advance_grid(self, stamp_ns: int, n: int) -> None:
-        if self._tick0_ns is None:
-            self._tick0_ns, self._next_tick = int(stamp_ns), 1
-        else:
-            self._next_tick += n
+        """How many law ticks a sample stamped ``stamp_ns`` completes (0: between ticks),
+        with the source's period from the measured rate (else ``dt_ns``, else Ts)."""
+        return self.grid.ticks_at(stamp_ns, self.grid.source_period_ns(self.rate.source_rate_hz(), dt_ns))
 
     def tick_due(self, stamp_ns: int) -> int | None:
         """The time [ns] of the last law tick a sample stamped ``stamp_ns`` would complete,
         None if it completes none (no side effect; the sim-time node pairs references by it)."""
         last = self.filter.last
-        dt = stamp_ns - last.t_ns if (last is not None and self._tick0_ns is not None) else None
-        if self._tick0_ns is None:
-            return int(stamp_ns)
-        n = self._ticks_at(stamp_ns, dt)
-        return self._tick0_ns + (self._next_tick + n - 1) * self.Ts_ns if n else None
+        dt = stamp_ns - last.t_ns if (last is not None and self.grid.started) else None
+        return self.grid.last_tick_ns(stamp_ns, self.grid.source_period_ns(self.rate.source_rate_hz(), dt))
 
     def _restart_grid(self) -> None:
-        """After a gap or a time-base change: the grid starts again at the next valid sample
-        (real time). In lockstep the grid is the simulation's and stays: every tick of it
-        has its command, counted by the actuator."""
+        """After a gap or a time-base change: the rate meter starts again, and the grid at
+        the next valid sample (real time; in lockstep the grid is the simulation's and stays:
+        every tick of it has its command, counted by the actuator)."""
         self.rate.reset()
-        if not self.lockstep:
-            self._tick0_ns = None
-            self._next_tick = 0
+        self.grid.restart()
 
     # -- one sample --------------------------------------------------------------------------
     def on_imu(self, sample: ImuSample, arrival_ns: int) -> float | None:
@@ -292,7 +350,8 @@ class Supervisor:
         if self.filter.resyncs != self._resyncs:                   # a new time base
             self._resyncs = self.filter.resyncs
             if self.state != WAITING:
-                self._safe_given = True                            # restart the law bumplessly
+                if self.mode in (Mode.RUNNING, Mode.RECOVERING):   # (failsafe: a restart anyway)
+                    self.restart_pending = True                    # restart the law bumplessly
                 self._event(WARN, "telemetry time base changed (stamps resynchronised): the law "
                                   "restarts from the last command, slewed")
             self._restart_grid()
@@ -302,7 +361,7 @@ class Supervisor:
         if n == 0:
             self.counts["between_ticks"] += 1
             return None
-        self._advance_grid(s.t_ns, n)
+        self.grid.advance(s.t_ns, n)
         self.ticks_done = n
         if self._rate_check():
             return self._failsafe_ticks(n)
@@ -319,32 +378,30 @@ class Supervisor:
         n = self._ticks_at(stamp, stamp - last.t_ns if last is not None else None)
         if n == 0:
             return None
-        self._advance_grid(stamp, n)
+        self.grid.advance(stamp, n)
         self.ticks_done = n
-        if self.u_rad is None:
-            self._safe_given = True
+        if self.u_rad is None:                                     # WAITING: the safe value
+            self.mode = Mode.FROM_POSITION
             self.u_rad = self.p.safe_command_rad
         self.counts["commands"] += n
         return self.u_rad
 
     def _rate_check(self) -> bool:
-        """True while the measured telemetry rate is below telemetry.min_rate_hz (FAILSAFE)."""
+        """True while the measured telemetry rate is below telemetry.min_rate_hz (TOO_SLOW)."""
         r = self.rate.source_rate_hz()
         low = r is not None and r < self.tp.min_rate_hz
-        if low and not self._rate_low:
-            self._rate_low = True
-            self.state = FAILSAFE
+        if low and self.mode is not Mode.TOO_SLOW:
+            self.mode, self.restart_pending = Mode.TOO_SLOW, False
             self.counts["rate_low_trips"] += 1
             self._event(ERROR, f"telemetry at {r:.1f} Hz, below telemetry.min_rate_hz = "
                                f"{self.tp.min_rate_hz:g} Hz: fins at the safe value "
                                f"{self.p.safe_command_rad:g} rad")
-        elif self._rate_low and r is not None and not low:
-            self._rate_low = False
+        elif self.mode is Mode.TOO_SLOW and r is not None and not low:
+            self.mode = Mode.FAILSAFE
             self._event(WARN, f"telemetry back at {r:.1f} Hz: recovering")
-        return self._rate_low
+        return self.mode is Mode.TOO_SLOW
 
     def _failsafe_ticks(self, n: int) -> float:
-        self._safe_given = True
         self._sat_run_ns = 0
         self.counts["failsafe_ticks"] += n
         self.counts["commands"] += n
@@ -379,9 +436,8 @@ class Supervisor:
             if self.u_rad is not None:             # from a take-over position, slewed
                 step = self.p.recovery_slew_rad_s * self.Ts_ns * 1e-9
                 safe = self.u_rad + max(-step, min(step, safe - self.u_rad))
-            elif not self._safe_given:
-                self._held_from_rest = True
-            if not self._safe_given:
+            if self.mode is Mode.WAITING:          # from rest: the start-up timeout fires
+                self.mode = Mode.HELD_AT_START
                 if self._samples_seen():           # samples came, none valid: a fault
                     self._event(ERROR, f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
                                        f"(safety.startup_timeout_s): fins at the safe value")
@@ -399,16 +455,16 @@ class Supervisor:
             last = self._last_valid_ns
             if now_ns - last <= self.p.watchdog_periods * self.Ts_ns:
                 return None
-            if self.state in (RUNNING, RECOVERING):
+            if self.mode in (Mode.RUNNING, Mode.RECOVERING):
                 self.counts["watchdog_trips"] += 1
                 self.trip_after_ns = now_ns - last
                 self._event(ERROR, f"watchdog: no valid telemetry for {(now_ns - last) * 1e-6:.0f} ms "
                                    f"(> {self.p.watchdog_periods} periods): fins at the safe value")
-            self.state = FAILSAFE
+            if self.mode is not Mode.TOO_SLOW:     # too slow stays too slow
+                self.mode, self.restart_pending = Mode.FAILSAFE, False
             self._restart_grid()
         self.counts["failsafe_ticks"] += 1
         self.counts["commands"] += 1
-        self._safe_given = True
         self._sat_run_ns = 0
         self.u_rad = safe
         return self.u_rad
@@ -418,24 +474,17 @@ class Supervisor:
         """Re-initialise the law at the last applied command (bumpless restart)."""
         u = self.u_rad if self.u_rad is not None else self.p.safe_command_rad
         self.law.restart(u, s.pitch_rad, s.rate_rad_s)
-        self._ref = None
+        self.shaper.restart()
         self.counts["recoveries"] += 1
 
     def _reference(self, s: TelemetrySample, dt_ns: int) -> float:
-        """Safety limits on the reference: the envelope, then the rate over ``dt_ns``."""
-        p = self.p
-        w = min(max(self._ref_in, p.ref_min_rad), p.ref_max_rad)
-        if w != self._ref_in:
+        """Safety limits on the reference (core.reference_shaper), counted."""
+        r = self.shaper.shape(s.pitch_rad, dt_ns)
+        if r.clamped:
             self.counts["reference_clamped"] += 1
-        if self._ref is None:           # start (or restart) from the measured pitch
-            self._ref = min(max(s.pitch_rad, p.ref_min_rad), p.ref_max_rad)
-        step = p.ref_rate_max_rad_s * dt_ns * 1e-9
-        delta = w - self._ref
-        if abs(delta) > step:
+        if r.rate_limited:
             self.counts["reference_rate_limited"] += 1
-            w = self._ref + math.copysign(step, delta)
-        self._ref = w
-        return w
+        return r.value_rad
 
     def _law(self, t_ns: int, w: float, s: TelemetrySample) -> float | None:
         try:
@@ -444,35 +493,35 @@ class Supervisor:
             u = math.nan
         return u if math.isfinite(u) else None
 
-    def _restart_from(self, s: TelemetrySample, state: str, n: int) -> int:
-        """After the law's restart: ``state``, and (real time) the tick grid from this sample;
+    def _restart_from(self, s: TelemetrySample, mode: Mode, n: int) -> int:
+        """After the law's restart: ``mode``, and (real time) the tick grid from this sample;
         the number of ticks this sample completes."""
-        self.state, self._safe_given = state, False
+        self.mode, self.restart_pending = mode, False
         if not self.lockstep:
             self._restart_grid()
-            self._advance_grid(s.t_ns, 1)
+            self.grid.advance(s.t_ns, 1)
             n = self.ticks_done = 1
         return n
 
     def _control(self, s: TelemetrySample, n: int) -> float:
         """Law ticks: n - 1 held (the models advance with the last command), then this one."""
         fresh = False
-        if self._safe_given and self.state == WAITING and self._held_from_rest:
+        if self.mode is Mode.HELD_AT_START:
             # never ran, fins sent from rest to the safe value by the start-up timeout: a start
             # like one without it (models at the safe value's equilibrium, not slewed)
             self.law.restart(self.p.safe_command_rad, s.pitch_rad, s.rate_rad_s)
-            self._ref = None
-            n, fresh = self._restart_from(s, RUNNING, n), True
+            self.shaper.restart()
+            n, fresh = self._restart_from(s, Mode.RUNNING, n), True
             self._event(OK, "first valid sample: running (from the safe value the start-up "
                             "timeout had given)")
-        elif self._safe_given:                                     # back from a safe command
+        elif self.mode in _RESTART_FROM_U or self.restart_pending:  # back from a safe command
             was = self.state
             self._reinit(s)
-            n, fresh = self._restart_from(s, RECOVERING, n), True
+            n, fresh = self._restart_from(s, Mode.RECOVERING, n), True
             self._event(WARN, "valid telemetry again: recovering, command slewed from the safe value"
                         if was != WAITING else "first valid sample: starting from the held fin position")
-        elif self.state == WAITING:
-            self.state, fresh = RUNNING, True
+        elif self.mode is Mode.WAITING:
+            self.mode, fresh = Mode.RUNNING, True
             self._event(OK, "first valid sample: running")
         dt_ns = n * self.Ts_ns
         w = self._reference(s, dt_ns)
@@ -487,14 +536,14 @@ class Supervisor:
         u_law = self._law(s.t_ns, w, s)
         if u_law is None:                                          # the law failed: safe value
             self.counts["law_faults"] += 1
-            self._safe_given = True
+            self.restart_pending = True
             return self._give(self.p.safe_command_rad, dt_ns)
         u = u_law
-        if self.state == RECOVERING:
+        if self.mode is Mode.RECOVERING:
             step = self.p.recovery_slew_rad_s * (self.Ts_ns if fresh else dt_ns) * 1e-9
             prev = self.u_rad if self.u_rad is not None else self.p.safe_command_rad
             if abs(u_law - prev) <= step:
-                self.state = RUNNING
+                self.mode = Mode.RUNNING
                 self._event(OK, "recovered: running")
             else:
                 u = prev + math.copysign(step, u_law - prev)
@@ -552,10 +601,10 @@ class Supervisor:
         prev, self._window = self._window, v
         delta = {k: v[k] - prev.get(k, 0) for k in ("rejected", "watchdog_trips", "law_faults",
                                                      "reference_rejected", "reference_clamped")}
-        if self.state == WAITING and self._safe_given and not self._samples_seen():
+        if self.mode in _WAITING_GIVEN and not self._samples_seen():
             return Health(WARN, "waiting for the first sample: fins at the safe value", v)
-        if self.state == FAILSAFE or (self.state == WAITING and self._safe_given):
-            why = "telemetry too slow" if self._rate_low else "no valid telemetry"
+        if self.state == FAILSAFE or self.mode in _WAITING_GIVEN:
+            why = "telemetry too slow" if self.mode is Mode.TOO_SLOW else "no valid telemetry"
             return Health(ERROR, f"{why}: fins at the safe value", v)
         why = [f"{k.replace('_', ' ')} +{n}" for k, n in delta.items() if n > 0]
         if self.state in (RECOVERING, WAITING):
