@@ -362,6 +362,35 @@ def test_take_over_from_the_fins_another_controller_left():
     assert sup.u_rad == u[-1]
 
 
+def test_a_taken_over_position_is_reported_as_held_then_the_timeout_is_said():
+    """Before the start-up timeout a taken-over fin position is held, not the safe value: the
+    health says waiting, not "fins at the safe value"; when the timeout sends the fins to the
+    safe value (slewed), that is one event naming the timeout, and the health then says so."""
+    p = SupervisorParams(startup_timeout_s=0.5)
+    sup = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)
+    sup.on_timer(0)
+    sup.take_over(0.02)
+    h = sup.health()
+    assert h.level == WARN and "safe value" not in h.message and "waiting" in h.message
+    assert sup.on_imu(ImuSample(5 * TS_NS, wy_rad_s=math.nan), 5 * TS_NS) is None   # refused
+    h = sup.health()
+    assert h.level == WARN and "safe value" not in h.message, h.message
+    assert sup.take_events() == []
+    assert sup.on_timer(51 * TS_NS) == pytest.approx(0.015)                 # the slew begins
+    ev = sup.take_events()
+    assert len(ev) == 1 and ev[0][0] == ERROR and "startup_timeout_s" in ev[0][1] \
+        and "taken-over position 0.02 rad" in ev[0][1]
+    assert sup.health().level == ERROR and "safe value" in sup.health().message
+    sup.on_timer(52 * TS_NS)
+    assert sup.take_events() == []                                          # said once
+    quiet = Supervisor(build_law("dmpc", 0.01, LIMIT), LIMIT, 0.01, p)      # no sample at all: OK level
+    quiet.on_timer(0)
+    quiet.take_over(0.02)
+    quiet.on_timer(51 * TS_NS)
+    assert [lv for lv, _ in quiet.take_events()] == [OK]
+    assert quiet.health().level == WARN and "safe value" in quiet.health().message
+
+
 def test_takeover_wait():
     """Before the first command: samples are held until the fin position is heard, at most
     wait_s after the first sample, and only while a publisher is matched or the node is

@@ -30,7 +30,8 @@
 - Start-up: before the first valid sample the law waits ``startup_timeout_s``, then the
   safe command is given; the first valid sample after that starts the law as without
   the timeout (models at the safe command's equilibrium, not slewed), unless a take-over
-  position was given (then it is a recovery, slewed).
+  position was given (then it is a recovery, slewed). A taken-over position is held until
+  the timeout (health: waiting), then slewed to the safe value, said in one event.
 - A change of the telemetry's time base (a resync: a restarted source, a replay) restarts
   the tick grid and re-initialises the law like a recovery (slewed, no jump).
 - One command per law tick at most: a refused sample gives none (the watchdog gives the
@@ -250,6 +251,7 @@ class Supervisor:
         self.restart_pending = False              # RUNNING / RECOVERING: the next tick restarts the law
         self.u_rad: float | None = None          # last command given out
         self._silence_warned = False              # "still no telemetry" said (never a sample)
+        self._safe_out = False                    # waiting: the safe value (or the slew to it) went out
         self._prev: TelemetrySample | None = None  # the sample of the last law tick
         self._start_ns: int | None = None
         self._last_valid_ns: int | None = None    # node clock of the last valid sample
@@ -383,6 +385,7 @@ class Supervisor:
         if self.u_rad is None:                                     # WAITING: the safe value
             self.mode = Mode.FROM_POSITION
             self.u_rad = self.p.safe_command_rad
+            self._safe_out = True
         self.counts["commands"] += n
         return self.u_rad
 
@@ -436,6 +439,12 @@ class Supervisor:
             if self.u_rad is not None:             # from a take-over position, slewed
                 step = self.p.recovery_slew_rad_s * self.Ts_ns * 1e-9
                 safe = self.u_rad + max(-step, min(step, safe - self.u_rad))
+            if self.mode is Mode.FROM_POSITION and not self._safe_out:   # from a taken-over position
+                self._event(ERROR if self._samples_seen() else OK,
+                            f"no valid telemetry {self.p.startup_timeout_s:g} s after the start "
+                            f"(safety.startup_timeout_s): fins slewed from the taken-over position "
+                            f"{self.u_rad:g} rad to the safe value")
+            self._safe_out = True
             if self.mode is Mode.WAITING:          # from rest: the start-up timeout fires
                 self.mode = Mode.HELD_AT_START
                 if self._samples_seen():           # samples came, none valid: a fault
@@ -601,9 +610,12 @@ class Supervisor:
         prev, self._window = self._window, v
         delta = {k: v[k] - prev.get(k, 0) for k in ("rejected", "watchdog_trips", "law_faults",
                                                      "reference_rejected", "reference_clamped")}
-        if self.mode in _WAITING_GIVEN and not self._samples_seen():
+        # waiting, with the safe value out (the start-up timeout, or lockstep's refused sample);
+        # a taken-over position held before the timeout is a plain wait
+        safe_out = self.mode in _WAITING_GIVEN and self._safe_out
+        if safe_out and not self._samples_seen():
             return Health(WARN, "waiting for the first sample: fins at the safe value", v)
-        if self.state == FAILSAFE or self.mode in _WAITING_GIVEN:
+        if self.state == FAILSAFE or safe_out:
             why = "telemetry too slow" if self.mode is Mode.TOO_SLOW else "no valid telemetry"
             return Health(ERROR, f"{why}: fins at the safe value", v)
         why = [f"{k.replace('_', ' ')} +{n}" for k, n in delta.items() if n > 0]
