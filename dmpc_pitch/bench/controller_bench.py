@@ -262,7 +262,7 @@ def run(args) -> int:
               f"{flight.offset_s[-1]:.1f} s, median rate {flight.rate_hz:.1f} Hz", flush=True)
     print(f"  {duration:g} s per case; load average {load_average()} at the start; "
           f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}", flush=True)
-    print(f"  {'condition':<22} {'Imu':>6} | {'CPU ctl':>7} {'relay':>6} {'ratio':>5} | "
+    print(f"  {'condition':<30} {'Imu':>6} | {'CPU ctl':>7} {'relay':>6} {'ratio':>5} | "
           f"{'in-node ctl p50/p99/max ms':>27} | {'relay p50/p99/max ms':>21} | "
           f"{'e2e ctl p50/p99':>15} | {'relay p50/p99':>13}", flush=True)
     status = 0
@@ -275,13 +275,13 @@ def run(args) -> int:
                     try:
                         r = _case(rate, duration, Path(work), env, prefix, fl)
                     except (RuntimeError, OSError) as exc:
-                        print(f"  {label:<22} {rate:>6.0f} failed: {exc}", flush=True)
+                        print(f"  {label:<30} {rate:>6.0f} failed: {exc}", flush=True)
                         status = 1
                         continue
                     ratio = r["ctl_cpu"] / r["relay_cpu"] if r["relay_cpu"] > 0 else float("nan")
                     ic, ir, ec, er = r["in_ctl"], r["in_relay"], r["e2e_ctl"], r["e2e_relay"]
                     e2e_c = f"{ec[0]:.3f}/{ec[1]:.3f}" if ec[0] == ec[0] else "-"
-                    print(f"  {label:<22} {rate:>6.0f} | {r['ctl_cpu']:>6.1f}% {r['relay_cpu']:>5.1f}% "
+                    print(f"  {label:<30} {rate:>6.0f} | {r['ctl_cpu']:>6.1f}% {r['relay_cpu']:>5.1f}% "
                           f"{ratio:>5.2f} | {ic[0]:>8.3f} {ic[1]:>8.3f} {ic[2]:>8.3f} | "
                           f"{ir[0]:>6.3f} {ir[1]:>6.3f} {ir[2]:>6.3f} | {e2e_c:>15} | "
                           f"{er[0]:.3f}/{er[1]:.3f}", flush=True)
