@@ -31,7 +31,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
+from .config.kinds import COMPOSED, CONTROLLER_NODE, DEFAULT_CONFIG, NODE_KINDS, loop_nodes
 from .config.paths import executable
 from .config.schema import EXECUTORS, SAFETY
 from .config.topics import LOOP_TOPICS, TOPICS
@@ -217,6 +217,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the whole loop in ROS namespace NS: its nodes /NS/<node>, its topics "
                              "/NS/<topic> (/clock and /diagnostics too); the recorder and the live "
                              "view follow it (the recording keeps the loop's own topic names)")
+    parser.add_argument("--sim-process", action="store_true",
+                        help="run the simulator side (actuator, sensor, plant nodes) in one process on "
+                             "one executor (the 'simulator' executable; each stays its own node), the "
+                             "controller and the reference in their own")
     parser.add_argument("--shared-domain", action="store_true",
                         help="run even where the loop's nodes see a second publisher on their inputs "
                              "at the start (by default that stops the run: another loop on this ROS "
@@ -234,6 +238,7 @@ class Plan:
     placement: Placement = field(default_factory=Placement)
     placed: tuple = ()               # the nodes ``placement`` applies to
     temp_dir: Path | None = None     # --namespace: the params files made for the run (removed after)
+    plant: str = "plant"             # the process the plant runs in (--sim-process: 'simulator')
 
 
 class UsageError(Exception):
@@ -344,13 +349,16 @@ def plan(args) -> Plan:
     ns_dir = Path(tempfile.mkdtemp(prefix="dmpc_pitch_ns_")) if ns else None
     node_files = [namespaced_params_file(f, ns, ns_dir / f"{i}_{Path(f).name}")
                   for i, f in enumerate(files)] if ns else files
+    common = []                                        # every loop node's: files, mode, shared values
+    for f in node_files:
+        common += ["--params-file", str(f)]
+    common += ["-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"]
+    for name, value in shared.items():
+        common += ["-p", f"{name}:={ros_param_value(value)}"]
+    remaps = [x for r in [*loop_remaps, *args.remap] for x in ("-r", r)]
+    own_args: dict[str, list[str]] = {}
     for node in nodes:
-        cmd = executable(node) + ["--ros-args"]
-        for f in node_files:
-            cmd += ["--params-file", str(f)]
-        cmd += ["-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"]
-        for name, value in shared.items():
-            cmd += ["-p", f"{name}:={ros_param_value(value)}"]
+        cmd = []
         own = dict(overrides.get(node, {}))          # this node's own values, over its files'
         if node == "plant":
             if duration is not None:
@@ -366,9 +374,16 @@ def plan(args) -> Plan:
         else:
             for name, value in own.items():
                 cmd += ["-p", f"{node}:{name}:={ros_param_value(value)}"]
-        for r in [*loop_remaps, *args.remap]:
-            cmd += ["-r", r]
-        commands[node] = cmd
+        own_args[node] = cmd
+    composed = COMPOSED["simulator"].nodes if getattr(args, "sim_process", False) else ()
+    for node in nodes:
+        if node not in composed:
+            commands[node] = executable(node) + ["--ros-args", *common, *own_args[node], *remaps]
+    if composed:       # one process where the plant was (last): the others' nodes first
+        commands["simulator"] = executable("simulator") + [
+            "--ros-args", *common, *(a for n in composed for a in own_args[n]), *remaps]
+        nodes = [n for n in nodes if n not in composed] + ["simulator"]
+    placed = tuple(nodes)
     if args.record:
         Path(args.record).mkdir(parents=True, exist_ok=True)
         commands["recorder"] = executable("recorder") + [
@@ -402,7 +417,8 @@ def plan(args) -> Plan:
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files,
-                placement=placement, placed=tuple(loop_nodes(law)), temp_dir=ns_dir)
+                placement=placement, placed=placed, temp_dir=ns_dir,
+                plant="simulator" if composed else "plant")
 
 
 def ros_param_value(v) -> str:
@@ -430,8 +446,10 @@ PLANT_READY = re.compile(r"\]: plant \(.*CLalpha x")
 
 
 class _Progress:
-    def __init__(self, duration_s: float | None, quiet: bool, sim: bool, shared_domain: bool = False):
+    def __init__(self, duration_s: float | None, quiet: bool, sim: bool, shared_domain: bool = False,
+                 plant: str = "plant"):
         self.duration_s, self.quiet, self.sim = duration_s, quiet, sim
+        self.plant = plant                     # the process the plant runs in
         self.t0 = time.monotonic()
         self.last_print = 0.0
         self.sim_t = 0.0
@@ -442,16 +460,18 @@ class _Progress:
         self.second_source: str | None = None  # what a node saw there
 
     def on_line(self, name: str, line: str) -> None:
+        # the plant's own lines (in a composition, those its logger names)
+        is_plant = name == self.plant and (name == "plant" or "] [plant]: " in line)
         if not self.shared_domain and self.second_source is None and time.monotonic() < self.check_until:
             m = SECOND_SOURCE_LINE.search(line)
             if m:
                 self.second_source = f"{name}: {m.group(0)}"
-            elif name == "plant" and self.check_until == math.inf and PLANT_READY.search(line):
+            elif is_plant and self.check_until == math.inf and PLANT_READY.search(line):
                 self.check_until = time.monotonic() + SHARED_CHECK_S
-        if name == "plant" and not self.sim and END_OF_RUN in line:
+        if is_plant and not self.sim and END_OF_RUN in line:
             self.ended.set()
             return
-        m = PROGRESS.search(line) if name == "plant" else None
+        m = PROGRESS.search(line) if is_plant else None
         if m:
             with self.lock:
                 self.sim_t = float(m.group(1))
@@ -499,7 +519,8 @@ def run(args) -> int:
         return 2
     temp_logs = not args.log_dir            # a folder of our own: removed after a clean run
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="dmpc_pitch_run_"))
-    progress = _Progress(p.duration_s, args.quiet, args.sim_time, getattr(args, "shared_domain", False))
+    progress = _Progress(p.duration_s, args.quiet, args.sim_time, getattr(args, "shared_domain", False),
+                         p.plant)
     group = ProcessGroup(log_dir, on_line=progress.on_line)
     timeout = args.timeout
     if timeout is None:
@@ -550,7 +571,7 @@ def run(args) -> int:
                                   "--shared-domain runs anyway")
                 break
             done = group.exited()
-            if ("plant" in done and done["plant"] == 0) or (progress.ended.is_set() and "plant" not in done):
+            if (p.plant in done and done[p.plant] == 0) or (progress.ended.is_set() and p.plant not in done):
                 break             # real time: the plant flies on (coast_s) while stop_all stops the loop
             if ("recorder" in done and recording_lost is None and not args.sim_time
                     and len(done) == 1):

@@ -304,8 +304,11 @@ def offline(controller: str, duration_s: float, config: list[str] | None = None,
 
 def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str] | None = None,
              params: dict[str, dict] | None = None, remaps: list[str] = (),
-             imu_topic: str = "/imu", timeout: float = 120.0) -> LoopData:
+             imu_topic: str = "/imu", timeout: float = 120.0, sim_process: bool = False) -> LoopData:
     """Start the five nodes in sim-time, run ``duration_s``, return the observed ticks.
+
+    ``sim_process``: the actuator, sensor and plant nodes in one process (the ``simulator``
+    executable, ``dmpc-pitch run --sim-process``), the controller and the reference in theirs.
 
     The 100 Hz topics come from processes that are still running when the plant has
     exited, so the observer waits for all of them. /pitch/true comes from the plant,
@@ -341,20 +344,27 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     params["plant"]["stats_path"] = str(stats)
     obs = Observer(procs.domain, {"/pitch/true": Float64, imu_topic: Imu, "/fin/command": Float64})
     try:
-        for node in ("actuator", "sensor", exe, "reference", "plant"):
+        composed = ("actuator", "sensor", "plant") if sim_process else ()
+        plant = "simulator" if sim_process else "plant"
+        processes = [(n, (n,)) for n in ("actuator", "sensor", exe, "reference", "plant")
+                     if n not in composed]
+        if sim_process:
+            processes.append(("simulator", composed))
+        for name, nodes in processes:
             args = ["--ros-args"]
             for f in files:
                 args += ["--params-file", f]
             args += ["-p", "use_sim_time:=true"]
-            for k, v in params.get(node, {}).items():
-                args += ["-p", f"{node}:{k}:={ros_param_value(v)}"]
+            for node in nodes:
+                for k, v in params.get(node, {}).items():
+                    args += ["-p", f"{node}:{k}:={ros_param_value(v)}"]
             for r in remaps:
                 args += ["-r", r]
-            procs.start(node, node, *args)
+            procs.start(name, name, *args)
         t0 = time.monotonic()
-        rc = procs.wait_exit("plant", timeout)
+        rc = procs.wait_exit(plant, timeout)
         wall = time.monotonic() - t0
-        assert rc == 0, f"plant exited with {rc}:\n{procs.output('plant')}"
+        assert rc == 0, f"{plant} exited with {rc}:\n{procs.output(plant)}"
         wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n_imu, 60.0,
                  f"{n} commands and {n_imu} Imu samples")
         # the plant waits (up to plant_node.ACK_WAIT_S) until every reader acknowledged its

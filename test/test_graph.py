@@ -64,13 +64,15 @@ def test_step_through_the_graph_reaches_the_reference_and_equals_offline(procs, 
 
 
 def test_two_runs_are_identical(procs, tmp_path):  # noqa: F811
+    """The lockstep is deterministic, and the simulator side composed in one process
+    (``--sim-process``) is the same loop: the second run, composed, equals the first to the bit."""
     a = run_loop(procs, "dmpc", 1.0)
     procs.close()
     from ros_helpers import Procs
 
     second = Procs(procs.domain, tmp_path / "second")
     try:
-        b = run_loop(second, "dmpc", 1.0)
+        b = run_loop(second, "dmpc", 1.0, sim_process=True)
     finally:
         assert not second.close()
     for name in ("command_rad", "pitch_meas_rad", "rate_meas_rad_s", "imu_stamps_ns"):

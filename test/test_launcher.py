@@ -303,6 +303,46 @@ def test_plan_passes_everything_to_the_nodes(tmp_path):
     assert p.env["ROS_AUTOMATIC_DISCOVERY_RANGE"]
 
 
+def test_plan_with_the_simulator_side_in_one_process(tmp_path):
+    """--sim-process: actuator, sensor and plant in one 'simulator' process, started where the
+    plant was (last), with each node's own values by node name and the shared ones once."""
+    parser = __import__("argparse").ArgumentParser()
+    launcher.add_arguments(parser)
+    p = launcher.plan(parser.parse_args(["--sim-process", "--duration", "5",
+                                         "--param", "sensor:imu_rate_hz:=200",
+                                         "--param", "actuator:delay_s:=0.02", "--remap", "imu:=/t/imu",
+                                         "--stats-dir", str(tmp_path)]))
+    assert p.nodes == ["controller", "reference", "simulator"] and p.plant == "simulator"
+    assert p.placed == ("controller", "reference", "simulator")
+    cmd = p.commands["simulator"]
+    assert Path(cmd[0]).name == "simulator" or "dmpc_pitch.nodes.simulator_node" in cmd
+    text = " ".join(cmd)
+    for word in ("plant:duration_s:=5.0", "sensor:imu_rate_hz:=200", "actuator:delay_s:=0.02",
+                 f"plant:stats_path:={tmp_path / 'plant.json'}",
+                 f"sensor:stats_path:={tmp_path / 'sensor.json'}",
+                 "-r imu:=/t/imu", "use_sim_time:=true"):
+        assert word in text, word
+    assert text.count("--params-file") == 1 and "dmpc_nominal.yaml" in text
+
+
+def test_a_run_with_the_simulator_side_in_one_process(tmp_path):
+    """The same run end to end: the plant's progress and end are read from the simulator's
+    output (its logger names them), and every process ends."""
+    with free_domain() as d:
+        p = subprocess.run([sys.executable, "-m", "dmpc_pitch.launcher", "--sim-process", "--duration", "1",
+                            "--log-dir", str(tmp_path / "logs")],
+                           capture_output=True, text=True, env=ros_env(d, tmp_path), timeout=240,
+                           check=False)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    pids = _pids(out)
+    assert set(pids) == {"controller", "reference", "simulator"}, out
+    assert "run complete (t = 1 s)" in out
+    assert not [n for n, pid in pids.items() if alive(pid)]
+    log = (tmp_path / "logs" / "simulator.log").read_text()
+    assert "[plant]: end of run at t = 1.000 s" in log and "[sensor]: sensor: Imu" in log
+
+
 def test_the_controller_follows_the_config_and_the_header_says_what_runs(tmp_path):
     parser = __import__("argparse").ArgumentParser()
     launcher.add_arguments(parser)

@@ -474,7 +474,7 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
         def shutdown(self):
             calls.append("shutdown")
 
-    assert base._teardown(Stuck(), Spinner(), "plant") is False          # the C streams are left alone
+    assert base._teardown([Stuck()], Spinner(), "plant") is False          # the C streams are left alone
     release.set()
     err = capfd.readouterr().err
     assert calls == ["close", "shutdown", "destroy_node"]
@@ -487,6 +487,6 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
         def destroy_node(self):
             calls.append("destroy_node")
 
-    assert base._teardown(Quick(), Spinner(), "plant") is True
+    assert base._teardown([Quick()], Spinner(), "plant") is True
     assert calls == ["close", "shutdown", "destroy_node"]
     assert capfd.readouterr().err == ""

@@ -41,6 +41,33 @@ NODE_KINDS: dict[str, NodeKind] = {k.name: k for k in (
              "run-time parameters", loop=False),
 )}
 
+@dataclass(frozen=True)
+class Composition:
+    """An executable that runs several of the nodes above in one process, on one executor
+    (as in ROS 2 composition: each keeps its own name, parameters and topics)."""
+
+    name: str            # executable name
+    module: str          # module with ``main()``
+    nodes: tuple         # the node kinds it runs, in creation order
+    doc: str
+
+
+COMPOSED: dict[str, Composition] = {c.name: c for c in (
+    Composition("simulator", "dmpc_pitch.nodes.simulator_node", ("actuator", "sensor", "plant"),
+                "the simulator side of the loop (actuator, sensor, plant nodes) in one process "
+                "on one executor (dmpc-pitch run --sim-process)"),
+)}
+#: the loop nodes a composition runs -> its name
+COMPOSED_NODE: dict[str, str] = {n: c.name for c in COMPOSED.values() for n in c.nodes}
+
+
+def module_of(name: str) -> str:
+    """The module whose ``main()`` an executable of the package runs (a node or a composition)."""
+    if name in NODE_KINDS:
+        return NODE_KINDS[name].module
+    return COMPOSED[name].module
+
+
 #: control law -> the controller node that runs it
 CONTROLLER_NODE: dict[str, str] = {k.law: k.name for k in NODE_KINDS.values() if k.law}
 #: the nominal params file of each law (in config/)
@@ -60,4 +87,4 @@ def entry_points() -> dict[str, str]:
     """console_scripts of every node: name -> 'dmpc_pitch.nodes.entry:main' (which knows the
     kind from the executable's name, installs the stop handling, then imports ``module``
     and runs its ``main``)."""
-    return dict.fromkeys(NODE_KINDS, "dmpc_pitch.nodes.entry:main")
+    return dict.fromkeys([*NODE_KINDS, *COMPOSED], "dmpc_pitch.nodes.entry:main")

@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from .kinds import NODE_KINDS
+from .kinds import module_of
 
 PACKAGE = "dmpc_pitch"
 #: the checkout (or source tree) the package runs from: the one place the package finds it
@@ -38,7 +38,7 @@ def executable(name: str) -> list[str]:
         exe = prefix / "lib" / PACKAGE / name
         if exe.is_file() and os.access(exe, os.X_OK):
             return [str(exe)]
-    return [sys.executable, "-m", NODE_KINDS[name].module]
+    return [sys.executable, "-m", module_of(name)]
 
 
 def config_dir() -> Path:

@@ -23,7 +23,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..config.kinds import NODE_KINDS
+from ..config.kinds import COMPOSED, NODE_KINDS
 from ..config.schema import NodeConfig, entries
 from ..config.sources import ParamSources
 from ..config.topics import TOPICS
@@ -186,10 +186,20 @@ MIDDLEWARE_TEARDOWN_LINE = "teardown: the middleware did not destroy the node wi
 SOURCES_PERIOD_S = 1.0
 #: longest wait inside one spin_once [s]: the latency of a stop request
 SPIN_TIMEOUT_S = 0.1
+#: a composition whose node finished: at most this long [s] for the others to take what it
+#: sent them (``run_nodes``' ``drained``)
+DRAIN_S = 5.0
 
 
 def help_text(kind: str) -> str:
     """``<node> --help``: what it is, how to give it parameters, its parameters."""
+    if kind in COMPOSED:
+        c = COMPOSED[kind]
+        return "\n".join([f"usage: ros2 run dmpc_pitch {kind} [--ros-args --params-file FILE "
+                          f"-p NODE:NAME:=VALUE -r FROM:=TO ...]", "", f"{kind}: {c.doc}", "",
+                          f"its nodes: {', '.join(c.nodes)}; each takes its own parameters (by node "
+                          f"name in the params files, or -p NODE:NAME:=VALUE): "
+                          + ", ".join(f"ros2 run dmpc_pitch {n} --help" for n in c.nodes)])
     k = NODE_KINDS[kind]
     lines = [f"usage: ros2 run dmpc_pitch {kind} [--ros-args --params-file FILE -p NAME:=VALUE "
              f"-r FROM:=TO ...]", "", f"{kind}: {k.doc}", "",
@@ -216,6 +226,13 @@ def wants_help(args: list[str]) -> bool:
 
 def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str] | None = None,
         exit_process: bool = True) -> int:
+    """Entry point body of every node (``run_nodes`` with one node)."""
+    return run_nodes([(kind, factory)], kind, args, exit_process)
+
+
+def run_nodes(factories: list[tuple[str, Callable[[list[str]], DescribedNode]]], name: str,
+              args: list[str] | None = None, exit_process: bool = True,
+              drained: Callable[[list], bool] | None = None) -> int:
     """Entry point body of every node: start, run until stopped or finished, tear down.
 
     ``-h`` / ``--help`` prints the node's usage and parameters and exits 0 (nothing
@@ -228,56 +245,73 @@ def run(factory: Callable[[list[str]], DescribedNode], kind: str, args: list[str
     once), then the context. After that the process ends at once with the status
     (``exit_process``; ``_exit``): nothing of the interpreter's own finalization (about
     0.2 s of CPU, seconds under load) is needed any more.
+
+    Several nodes (a composition, ``config.kinds.COMPOSED``): made in order, spun on one
+    executor (``events``, or ``single`` if the first node asks for it: the wait-set loop
+    runs one node), until a stop or until one of them finishes; then, if ``drained`` is
+    given, spun on until ``drained(nodes)`` (the others have taken what the finished one
+    sent them) for at most DRAIN_S. The status is the first non-zero one of the nodes.
     """
     from rclpy.exceptions import NameValidationException, ParameterException
     from rclpy.signals import SignalHandlerOptions
 
     args = list(sys.argv if args is None else args)
     if wants_help(args):
-        print(help_text(kind))
+        print(help_text(name))
         return 0
     stop = stop_request()
     try:                     # the params files first: one line of ours instead of rcl's two
         ParamSources.from_ros_args(args)
     except ParameterError as exc:
-        print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
+        print(f"{name}: bad parameter: {_one_line(exc)}", file=sys.stderr)
         return 2
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl argument / params-file errors
-        print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
+        print(f"{name}: cannot start: {_one_line(exc)}", file=sys.stderr)
         return 2
-    node = spinner = None
+    nodes: list[DescribedNode] = []
+    spinner = None
     code = None
     try:
-        try:
-            node = factory(args)
-        except (ParameterError, ParameterException) as exc:
-            print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
-            return 2
-        except (ValueError, NameValidationException, RCLError, OSError) as exc:
-            print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
-            return 2
-        work = getattr(node, "work", None)
+        for kind, factory in factories:
+            try:
+                nodes.append(factory(args))
+            except (ParameterError, ParameterException) as exc:
+                print(f"{kind}: bad parameter: {_one_line(exc)}", file=sys.stderr)
+                return 2
+            except (ValueError, NameValidationException, RCLError, OSError) as exc:
+                print(f"{kind}: cannot start: {_one_line(exc)}", file=sys.stderr)
+                return 2
+        work = getattr(nodes[0], "work", None) if len(nodes) == 1 else None
         if work is not None:
             code = work(stop)
         else:
-            spinner = make_spinner(node.runtime.executor, node)
+            executor = nodes[0].runtime.executor
+            if len(nodes) > 1 and executor == "waitset":
+                executor = "events"
+            spinner = make_spinner(executor, nodes[0])
+            for n in nodes[1:]:
+                spinner.add_node(n)
             try:
-                while not stop.requested and not node.finished and rclpy.ok():
+                while not stop.requested and not any(n.finished for n in nodes) and rclpy.ok():
+                    spinner.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                end = time.monotonic() + DRAIN_S
+                while (drained is not None and not stop.requested and not drained(nodes)
+                       and rclpy.ok() and time.monotonic() < end):
                     spinner.spin_once(timeout_sec=SPIN_TIMEOUT_S)
             except ExternalShutdownException:
                 pass
-            code = node.exit_code
+            code = next((n.exit_code for n in nodes if n.exit_code), 0)
     finally:
         stop.release()
-        clean = _teardown(node, spinner, kind)
+        clean = _teardown(nodes, spinner, name)
     if exit_process:
         _exit(code, c_streams=clean)
     return code
 
 
-def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> bool:
+def _teardown(nodes: list[DescribedNode], spinner, kind: str = "node") -> bool:
     """In order. This package's part (``close``, the spinner's ``shutdown``) is bounded by
     TEARDOWN_LIMIT_S: past it, a traceback of every thread and status 1. The middleware's
     part (``destroy_node``, the context) runs in a thread of its own, waited for up to
@@ -288,7 +322,7 @@ def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> bool:
     t0 = time.monotonic()
     faulthandler.dump_traceback_later(TEARDOWN_LIMIT_S, exit=True)
     try:
-        if node is not None:
+        for node in nodes:
             node.close()
         if spinner is not None:
             spinner.shutdown()
@@ -300,7 +334,7 @@ def _teardown(node: DescribedNode | None, spinner, kind: str = "node") -> bool:
 
     def middleware() -> None:
         try:
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:

@@ -15,23 +15,24 @@ import signal
 import sys
 from pathlib import Path
 
-from ..config.kinds import NODE_KINDS
+from ..config.kinds import COMPOSED, NODE_KINDS, module_of
 from .stop import stop_request
 
 
 def main() -> int:
+    known = [*NODE_KINDS, *COMPOSED]
     kind = Path(sys.argv[0]).name
-    if kind not in NODE_KINDS and len(sys.argv) > 1 and sys.argv[1] in NODE_KINDS:
+    if kind not in known and len(sys.argv) > 1 and sys.argv[1] in known:
         kind = sys.argv.pop(1)                       # python -m dmpc_pitch.nodes.entry <kind>
-    if kind not in NODE_KINDS:
+    if kind not in known:
         print(f"dmpc_pitch: executable {kind!r} is not a node of the package "
-              f"(expected one of {', '.join(NODE_KINDS)})", file=sys.stderr)
+              f"(expected one of {', '.join(known)})", file=sys.stderr)
         return 2
     stop = stop_request()
     # SIGUSR1 prints every thread's stack and the node runs on: a process that does not
     # stop can be asked where it is (the tests do, before they give up on it)
     faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
-    module = importlib.import_module(NODE_KINDS[kind].module)
+    module = importlib.import_module(module_of(kind))
     if stop.requested:
         return 0
     return module.main()
