@@ -8,7 +8,8 @@
   SIGKILL) and the test fails if one is left.
 - ``Observer``: an rclpy node of the test process, in its own context on the test's
   domain, that collects messages (reliable, transient-local, keep-all: nothing is lost).
-- ``run_loop(...)``: the whole loop in sim-time for a few seconds, observed.
+- ``run_loop(...)``: the whole loop in sim-time for a few seconds, observed (the simulator side
+  in one process unless ``sim_process=False``).
 
 Example::
 
@@ -304,11 +305,13 @@ def offline(controller: str, duration_s: float, config: list[str] | None = None,
 
 def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str] | None = None,
              params: dict[str, dict] | None = None, remaps: list[str] = (),
-             imu_topic: str = "/imu", timeout: float = 120.0, sim_process: bool = False) -> LoopData:
+             imu_topic: str = "/imu", timeout: float = 120.0, sim_process: bool = True) -> LoopData:
     """Start the five nodes in sim-time, run ``duration_s``, return the observed ticks.
 
-    ``sim_process``: the actuator, sensor and plant nodes in one process (the ``simulator``
-    executable, ``dmpc-pitch run --sim-process``), the controller and the reference in theirs.
+    ``sim_process`` (default): the actuator, sensor and plant nodes in one process (the
+    ``simulator`` executable, ``dmpc-pitch run --sim-process``), the controller and the
+    reference in theirs: the same loop to the bit (test_graph.py::test_two_runs_are_identical)
+    for two process start-ups less per run; False: five processes, as ``dmpc-pitch run``.
 
     The 100 Hz topics come from processes that are still running when the plant has
     exited, so the observer waits for all of them. /pitch/true comes from the plant,

@@ -65,8 +65,9 @@ def test_step_through_the_graph_reaches_the_reference_and_equals_offline(procs, 
 
 def test_two_runs_are_identical(procs, tmp_path):  # noqa: F811
     """The lockstep is deterministic, and the simulator side composed in one process
-    (``--sim-process``) is the same loop: the second run, composed, equals the first to the bit."""
-    a = run_loop(procs, "dmpc", 1.0)
+    (``--sim-process``, run_loop's default) is the same loop: a run of five processes and a
+    composed one are equal to the bit."""
+    a = run_loop(procs, "dmpc", 1.0, sim_process=False)
     procs.close()
     from ros_helpers import Procs
 

@@ -154,12 +154,18 @@ def _stats(stats_dir: Path) -> dict[str, dict]:
     return {p.stem: json.loads(p.read_text()) for p in Path(stats_dir).glob("*.json")}
 
 
-def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, clock_every_step: bool = False):
+def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, clock_every_step: bool = False,
+              sim_process: bool = False):
+    """One sim-time run through the launcher; ``sim_process``: ``--sim-process`` (the simulator
+    side in one process)."""
     from ..timing.stats import from_json
 
-    tag = f"sim_{rate_hz:g}_{executor}{'_clockstep' if clock_every_step else ''}"
+    tag = (f"sim_{rate_hz:g}_{executor}{'_clockstep' if clock_every_step else ''}"
+           f"{'_simprocess' if sim_process else ''}")
     stats_dir = work / tag / "stats"
     extra = ["--param", f"plant:clock_every_step:={'true' if clock_every_step else 'false'}"]
+    if sim_process:
+        extra.append("--sim-process")
     rc, out, sampler = run_graph(["--sim-time", "--quiet", "--duration", str(duration_s),
                                   "--physics-rate", str(rate_hz), "--executor", executor,
                                   "--stats-dir", str(stats_dir), *extra],
@@ -171,7 +177,7 @@ def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, cloc
     cpu = sampler.cpu_between(int(plant["warm_mono_ns"]), int(plant["end_mono_ns"]))
     sim_window = plant["sim_s"] - plant["warm_sim_s"]
     return dict(rate_hz=rate_hz, executor=executor, clock_every_step=clock_every_step,
-                speed=plant["steady_speed"],
+                sim_process=sim_process, speed=plant["steady_speed"],
                 cpu_ms_per_sim_s={n: 1e3 * c / sim_window for n, (c, _) in cpu.items()})
 
 
@@ -194,10 +200,11 @@ class RtVariant:
     load: int = 0
     rt_priority: int | None = None
     cpus: str | None = None
+    sim_process: bool = False        # --sim-process: the simulator side in one process
 
     @property
     def tag(self) -> str:
-        t = f"{self.executor}_load{self.load}"
+        t = f"{self.executor}_load{self.load}" + ("_simprocess" if self.sim_process else "")
         if self.rt_priority is not None:
             t += f"_fifo{self.rt_priority}"
         if self.cpus is not None:
@@ -206,7 +213,8 @@ class RtVariant:
 
     def label(self) -> str:
         extra = "".join([f", --rt-priority {self.rt_priority}" if self.rt_priority is not None else "",
-                         f", --cpus {self.cpus}" if self.cpus is not None else ""])
+                         f", --cpus {self.cpus}" if self.cpus is not None else "",
+                         ", --sim-process" if self.sim_process else ""])
         return f"{self.executor}, {'idle' if not self.load else f'{self.load} busy'}{extra}"
 
 
@@ -235,6 +243,8 @@ def real_time(v: RtVariant, duration_s: float, work: Path, controller: str = "dm
         args += ["--rt-priority", str(v.rt_priority)]
     if v.cpus is not None:
         args += ["--cpus", v.cpus]
+    if v.sim_process:
+        args.append("--sim-process")
     rec_dir = work / tag / "recording"
     if record:
         args += ["--record", str(rec_dir)]
@@ -256,6 +266,8 @@ def real_time(v: RtVariant, duration_s: float, work: Path, controller: str = "dm
         c, dt = cpu.get(n, (math.nan, math.nan))
         res["nodes"][n] = dict(periods=summ["periods"], samples=summ["samples"], counters=summ["counters"],
                                cpu_pct=100.0 * c / dt if dt else math.nan)
+    # per process (a composition's nodes share one: --sim-process)
+    res["process_cpu_pct"] = {n: 100.0 * c / dt if dt else math.nan for n, (c, dt) in cpu.items()}
     # loop delay sample -> fin movement is Td unless the command was published a period or
     # more after its sample (the actuator gives it to a later tick: Td + n Ts) or reached the
     # actuator after t_k + Td - dt (applied at the next physics step)
@@ -312,6 +324,7 @@ def print_sim(rows, offline: dict):
         cpu = ", ".join(f"{n} {v:.0f}" for n, v in sorted(r["cpu_ms_per_sim_s"].items()))
         total = sum(r["cpu_ms_per_sim_s"].values())
         clock = ", /clock every step" if r["clock_every_step"] else ""
+        clock += ", --sim-process" if r.get("sim_process") else ""
         print(f"    {r['rate_hz']:>6g} Hz {r['executor']:<6}{clock}: {r['speed']:6.2f}x   "
               f"(offline at this step {offline[r['rate_hz']]:.0f}x: graph/offline = "
               f"{r['speed'] / offline[r['rate_hz']]:.4f})  CPU {total:.0f} ms/sim s: {cpu}")
@@ -330,7 +343,11 @@ def print_rt(res: dict):
         for k in ("late_commands", "watchdog_late", "late_steps"):
             if d["counters"].get(k):
                 parts.append(f"{k} {d['counters'][k]:g}")
-        print(f"    {n:<11} CPU {d['cpu_pct']:5.1f} %  " + "; ".join(parts))
+        cpu = f"CPU {d['cpu_pct']:5.1f} %" if d["cpu_pct"] == d["cpu_pct"] else "(in a composition)"
+        print(f"    {n:<11} {cpu}  " + "; ".join(parts))
+    for n, c in sorted(res.get("process_cpu_pct", {}).items()):
+        if n not in res["nodes"]:
+            print(f"    process {n}: CPU {c:5.1f} % (its nodes together)")
     if "recording" in res:
         lost = ", ".join(f"{t} {r['gaps']}" for t, r in sorted(res["recording"].items()))
         print(f"    recording: messages lost per topic (sequence gaps): {lost}")
@@ -353,7 +370,10 @@ def summary_row(res: dict) -> dict:
                 pub=(pub.get("p50_ms", math.nan), pub.get("p99_ms", math.nan), pub.get("max_ms", math.nan)),
                 act=(act.get("p50_ms", math.nan), act.get("p99_ms", math.nan), act.get("max_ms", math.nan)),
                 over_td=ld.get("over_td", 0), n_delay=ld.get("n", 0),
-                missed=missed, cpu={n: d["cpu_pct"] for n, d in res["nodes"].items()},
+                missed=missed, cpu={**{n: d["cpu_pct"] for n, d in res["nodes"].items()
+                                       if d["cpu_pct"] == d["cpu_pct"]},
+                                    **{n: c for n, c in res.get("process_cpu_pct", {}).items()
+                                       if n not in res["nodes"]}},
                 lost=sum(r["gaps"] for r in rec.values()) if rec else None,
                 lost_by_topic={t: r["gaps"] for t, r in rec.items() if r["gaps"]},
                 trips=res.get("supervisor", {}).get("watchdog_trips", 0),
@@ -426,7 +446,7 @@ def rt_variants(args) -> list[RtVariant]:
         raise RuntimeError(f"--executors {getattr(args, 'executors', '')!r}: expected some of "
                            f"{', '.join(EXECUTORS)}")
     load = int(getattr(args, "load", 4) or 0)
-    out = [RtVariant(e) for e in executors]
+    out = [RtVariant(e) for e in executors] + [RtVariant(executors[0], sim_process=True)]
     if load > 0:
         out += [RtVariant(e, load) for e in executors]
         prio = int(getattr(args, "rt_priority", 50) or 0)
@@ -456,28 +476,39 @@ def run(args) -> int:
             out["fidelity"] = fidelity(10.0 if quick else 20.0)
             print_fidelity(out["fidelity"])
         if "sim" not in skip:
-            combos = [(400.0, "events", False), (400.0, "waitset", False)]
+            # (physics rate, executor, /clock every step, the simulator side in one process)
+            combos = [(400.0, "events", False, False), (400.0, "events", False, True),
+                      (400.0, "waitset", False, False)]
             if not quick:
-                combos += [(400.0, "single", False), (200.0, "events", False), (1000.0, "events", False),
-                           (400.0, "events", True)]
+                combos += [(400.0, "single", False, False), (200.0, "events", False, False),
+                           (1000.0, "events", False, False), (1000.0, "events", False, True),
+                           (400.0, "events", True, False)]
             offline = {}
             for rate in sorted({c[0] for c in combos}):
                 offline[rate] = offline_speed(rate, sim_d)
             rows = []
-            for rate, ex, clk in combos:
-                print(f"  sim-time run: {rate:g} Hz, {ex}{', /clock every step' if clk else ''}, "
-                      f"{sim_d:g} s ...", flush=True)
+            for rate, ex, clk, composed in combos:
+                print(f"  sim-time run: {rate:g} Hz, {ex}{', /clock every step' if clk else ''}"
+                      f"{', --sim-process' if composed else ''}, {sim_d:g} s ...", flush=True)
                 try:
-                    rows.append(sim_speed(rate, ex, sim_d, work, clk))
+                    rows.append(sim_speed(rate, ex, sim_d, work, clk, composed))
                 except RuntimeError as exc:        # reported, and the other runs still made
                     print(f"    FAILED: {str(exc).splitlines()[0]}; see {work}", flush=True)
             out["sim"], out["offline_speed"] = rows, offline
             print_sim(rows, offline)
             default = next((r for r in rows if r["rate_hz"] == 400.0 and r["executor"] == "events"
-                            and not r["clock_every_step"]), None)
+                            and not r["clock_every_step"] and not r["sim_process"]), None)
             if default is not None:
                 print(f"    default (400 Hz, events): {default['speed']:.2f}x: "
                       f"{_ok(default['speed'] >= AIMS['sim_speed'])} (>= {AIMS['sim_speed']}x)")
+            composed = next((r for r in rows if r["rate_hz"] == 400.0 and r["executor"] == "events"
+                             and r["sim_process"]), None)
+            if default is not None and composed is not None:
+                ratio = composed["speed"] / default["speed"]
+                print(f"    --sim-process (400 Hz, events): {composed['speed']:.2f}x, {ratio:.2f}x the "
+                      f"separate processes' speed in this run (graph/offline "
+                      f"{composed['speed'] / offline[400.0]:.4f} against "
+                      f"{default['speed'] / offline[400.0]:.4f})")
         if "rt" not in skip:
             out["rt"] = []
             for v in rt_variants(args):
