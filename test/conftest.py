@@ -42,3 +42,28 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+
+# --------------------------------------------------------------------------------------
+# where the time goes, per file (with --durations: make test, make test-load)
+# --------------------------------------------------------------------------------------
+_FILE_S: dict[str, float] = {}
+_FILE_N: dict[str, int] = {}
+
+
+def pytest_runtest_logreport(report) -> None:
+    """Test time per file: setup, call and teardown of each test (in the controller process
+    of a parallel run too: the workers' reports reach it)."""
+    path = report.nodeid.split("::", 1)[0]
+    _FILE_S[path] = _FILE_S.get(path, 0.0) + float(getattr(report, "duration", 0.0) or 0.0)
+    if report.when == "call":
+        _FILE_N[path] = _FILE_N.get(path, 0) + 1
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    if config.getoption("durations", None) is None or not _FILE_S:
+        return
+    total = sum(_FILE_S.values())
+    terminalreporter.section(f"test time per file ({total:.0f} s in all)")
+    for path, s in sorted(_FILE_S.items(), key=lambda kv: -kv[1])[:25]:
+        terminalreporter.write_line(f"{s:8.1f} s {_FILE_N.get(path, 0):4d} tests  {path}")
