@@ -441,6 +441,8 @@ def started_pids(line: str) -> dict[str, int]:
 #: how long after the plant (the last loop node started) is up a second publisher stops the
 #: run (``--shared-domain``): every node has looked at the graph at least twice by then
 SHARED_CHECK_S = 4.0
+#: a line of the plant node's logger (rcl names it <namespace, dots for slashes>.plant)
+PLANT_LOGGER = re.compile(r"\] \[(?:[\w.]+\.)?plant\]: ")
 #: the plant's line at the end of its start-up
 PLANT_READY = re.compile(r"\]: plant \(.*CLalpha x")
 
@@ -460,8 +462,8 @@ class _Progress:
         self.second_source: str | None = None  # what a node saw there
 
     def on_line(self, name: str, line: str) -> None:
-        # the plant's own lines (in a composition, those its logger names)
-        is_plant = name == self.plant and (name == "plant" or "] [plant]: " in line)
+        # the plant's own lines (in a composition, those its logger names: plant, or NS.plant)
+        is_plant = name == self.plant and (name == "plant" or PLANT_LOGGER.search(line) is not None)
         if not self.shared_domain and self.second_source is None and time.monotonic() < self.check_until:
             m = SECOND_SOURCE_LINE.search(line)
             if m:

@@ -325,6 +325,19 @@ def test_plan_with_the_simulator_side_in_one_process(tmp_path):
     assert text.count("--params-file") == 1 and "dmpc_nominal.yaml" in text
 
 
+def test_the_plants_lines_are_found_in_the_simulator_process_in_a_namespace_too():
+    """In a composition the plant's progress and end are the lines its logger names: 'plant',
+    or 'v1.plant' in namespace /v1; the sensor's or actuator's lines are not the plant's."""
+    for logger in ("plant", "v1.plant", "a.b.plant"):
+        pr = launcher._Progress(10.0, True, False, plant="simulator")
+        pr.on_line("simulator", f"[INFO] [1797922739.7] [{logger}]: end of run at t = 10.000 s")
+        assert pr.ended.is_set(), logger
+    for logger in ("sensor", "v1.sensor", "v1.plantx"):
+        pr = launcher._Progress(10.0, True, False, plant="simulator")
+        pr.on_line("simulator", f"[INFO] [1797922739.7] [{logger}]: end of run at t = 10.000 s")
+        assert not pr.ended.is_set(), logger
+
+
 def test_a_run_with_the_simulator_side_in_one_process(tmp_path):
     """The same run end to end: the plant's progress and end are read from the simulator's
     output (its logger names them), and every process ends."""

@@ -490,3 +490,32 @@ def test_teardown_bounds_the_middlewares_part_and_says_so(monkeypatch, capfd):
     assert base._teardown([Quick()], Spinner(), "plant") is True
     assert calls == ["close", "shutdown", "destroy_node"]
     assert capfd.readouterr().err == ""
+
+
+def test_the_reference_starts_on_the_imu_in_a_namespace_and_under_a_remap(procs):  # noqa: F811
+    """Real time: the profile starts at the first Imu (start_on = 'imu'); in a namespace
+    (/v1/imu) or under a remap the topic moves but is still the loop's Imu (the node looked the
+    resolved name up in the loop's table and refused to start: every real-time run with
+    --namespace or --remap imu:=... stopped there)."""
+    import rclpy
+    from sensor_msgs.msg import Imu
+
+    procs.start("reference", "reference", "--ros-args", "--params-file", CONFIGS[0],
+                "-r", "__ns:=/v1", "-r", "imu:=/telemetry/imu")
+    procs.wait_line("reference", READY["reference"], 90.0)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=procs.domain)
+    node = rclpy.create_node("imu_source", context=ctx)
+    try:
+        pub = node.create_publisher(Imu, "/telemetry/imu", 10)
+        msg = Imu()
+        msg.orientation.w = 1.0
+        deadline = time.monotonic() + 90.0          # a hang guard; the event is the log line
+        while "profile starts: /telemetry/imu" not in procs.output("reference"):
+            assert procs.group.procs["reference"].popen.poll() is None, procs.output("reference")
+            assert time.monotonic() < deadline, procs.output("reference")
+            pub.publish(msg)
+            time.sleep(0.05)
+    finally:
+        node.destroy_node()
+        ctx.try_shutdown()

@@ -58,10 +58,12 @@ class ReferenceNode(GraphNode):
             if self.start_on:
                 # made here, never from a callback: an entity made while the EventsExecutor
                 # spins left it spinning without sleep (a whole core, seen at SCHED_FIFO)
-                name = self.resolve_topic_name(self.start_on)
-                msgtype = LOOP_TOPICS.get(name)
+                # the type by the loop's own name (a namespace or a remap moves the topic, not
+                # what it carries: /v1/imu and /telemetry/imu are still the loop's imu)
+                msgtype = LOOP_TOPICS.get("/" + self.start_on.lstrip("/"))
                 if msgtype is None:
-                    raise ValueError(f"start_on = {self.start_on!r} (resolved {name}): expected one of "
+                    raise ValueError(f"start_on = {self.start_on!r} (resolved "
+                                     f"{self.resolve_topic_name(self.start_on)}): expected one of "
                                      f"the loop's topics ({', '.join(sorted(LOOP_TOPICS))}) or ''")
                 self.start_sub = self.create_subscription(
                     message_class(msgtype), self.start_on, self.on_start,
