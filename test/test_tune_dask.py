@@ -65,22 +65,22 @@ def test_search_on_dask_equals_in_process_to_the_bit(pool):
     assert h1.chosen.params == h2.chosen.params and h1.chosen.summary == h2.chosen.summary
 
 
-def test_an_existing_scheduler_by_address(capsys, tmp_path):
-    """--scheduler tcp://127.0.0.1:PORT: the tool connects, uses it and leaves it running."""
-    from distributed import LocalCluster
-
+def test_an_existing_scheduler_by_address(pool, capsys, tmp_path):
+    """--scheduler tcp://127.0.0.1:PORT: the tool connects, uses it and leaves it running (the
+    module's cluster: one cluster start less; it must still serve the tests after this one)."""
     from dmpc_pitch import cli
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0") as cluster:
-        rc = cli.main(["tune", "--scheduler", cluster.scheduler_address, "--controller", "compensator",
-                       "--out", str(tmp_path), "--popsize", "2", "--maxiter", "1", "--search-samples", "1",
-                       "--samples", "2", "--rounds", "1", "--verify-top", "1", "--search-duration-s", "7"])
-        out = capsys.readouterr()
-        assert rc in (0, 1), out.err
-        assert f"pool: Dask scheduler {cluster.scheduler_address}" in out.out
-        assert (tmp_path / "compensator_tuned.yaml").exists()
-        assert cluster.scheduler.status.name == "running"        # not stopped by the tool
+    cluster = pool.cluster
+    rc = cli.main(["tune", "--scheduler", cluster.scheduler_address, "--controller", "compensator",
+                   "--out", str(tmp_path), "--popsize", "2", "--maxiter", "1", "--search-samples", "1",
+                   "--samples", "2", "--rounds", "1", "--verify-top", "1", "--search-duration-s", "7"])
+    out = capsys.readouterr()
+    assert rc in (0, 1), out.err
+    assert f"pool: Dask scheduler {cluster.scheduler_address}" in out.out
+    assert (tmp_path / "compensator_tuned.yaml").exists()
+    assert cluster.scheduler.status.name == "running"            # not stopped by the tool
+    assert len(pool.client.scheduler_info()["workers"]) == 2      # nor its workers
+    assert pool.client.submit(sum, [1, 2]).result(timeout=60) == 3
 
 
 def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
