@@ -375,14 +375,15 @@ def plan(args) -> Plan:
             for name, value in own.items():
                 cmd += ["-p", f"{node}:{name}:={ros_param_value(value)}"]
         own_args[node] = cmd
-    composed = COMPOSED["simulator"].nodes if getattr(args, "sim_process", False) else ()
+    sim = COMPOSED["simulator"] if getattr(args, "sim_process", False) else None
+    composed = sim.nodes if sim else ()
     for node in nodes:
         if node not in composed:
             commands[node] = executable(node) + ["--ros-args", *common, *own_args[node], *remaps]
-    if composed:       # one process where the plant was (last): the others' nodes first
-        commands["simulator"] = executable("simulator") + [
+    if sim:            # one process where the plant was (last): the others' nodes first
+        commands[sim.name] = executable(sim.name) + [
             "--ros-args", *common, *(a for n in composed for a in own_args[n]), *remaps]
-        nodes = [n for n in nodes if n not in composed] + ["simulator"]
+        nodes = [n for n in nodes if n not in composed] + [sim.name]
     placed = tuple(nodes)
     if args.record:
         Path(args.record).mkdir(parents=True, exist_ok=True)
@@ -418,7 +419,7 @@ def plan(args) -> Plan:
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     return Plan(nodes=nodes, commands=commands, duration_s=duration, env=env, law=law, files=files,
                 placement=placement, placed=placed, temp_dir=ns_dir,
-                plant="simulator" if composed else "plant")
+                plant=sim.name if sim else "plant")
 
 
 def ros_param_value(v) -> str:

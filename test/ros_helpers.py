@@ -347,7 +347,9 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     params["plant"]["stats_path"] = str(stats)
     obs = Observer(procs.domain, {"/pitch/true": Float64, imu_topic: Imu, "/fin/command": Float64})
     try:
-        composed = ("actuator", "sensor", "plant") if sim_process else ()
+        from dmpc_pitch.config.kinds import COMPOSED
+
+        composed = COMPOSED["simulator"].nodes if sim_process else ()
         plant = "simulator" if sim_process else "plant"
         processes = [(n, (n,)) for n in ("actuator", "sensor", exe, "reference", "plant")
                      if n not in composed]

@@ -343,7 +343,7 @@ def print_rt(res: dict):
         for k in ("late_commands", "watchdog_late", "late_steps"):
             if d["counters"].get(k):
                 parts.append(f"{k} {d['counters'][k]:g}")
-        cpu = f"CPU {d['cpu_pct']:5.1f} %" if d["cpu_pct"] == d["cpu_pct"] else "(in a composition)"
+        cpu = "(in a composition)" if math.isnan(d["cpu_pct"]) else f"CPU {d['cpu_pct']:5.1f} %"
         print(f"    {n:<11} {cpu}  " + "; ".join(parts))
     for n, c in sorted(res.get("process_cpu_pct", {}).items()):
         if n not in res["nodes"]:
@@ -371,7 +371,7 @@ def summary_row(res: dict) -> dict:
                 act=(act.get("p50_ms", math.nan), act.get("p99_ms", math.nan), act.get("max_ms", math.nan)),
                 over_td=ld.get("over_td", 0), n_delay=ld.get("n", 0),
                 missed=missed, cpu={**{n: d["cpu_pct"] for n, d in res["nodes"].items()
-                                       if d["cpu_pct"] == d["cpu_pct"]},
+                                       if not math.isnan(d["cpu_pct"])},
                                     **{n: c for n, c in res.get("process_cpu_pct", {}).items()
                                        if n not in res["nodes"]}},
                 lost=sum(r["gaps"] for r in rec.values()) if rec else None,

@@ -57,8 +57,6 @@ COMPOSED: dict[str, Composition] = {c.name: c for c in (
                 "the simulator side of the loop (actuator, sensor, plant nodes) in one process "
                 "on one executor (dmpc-pitch run --sim-process)"),
 )}
-#: the loop nodes a composition runs -> its name
-COMPOSED_NODE: dict[str, str] = {n: c.name for c in COMPOSED.values() for n in c.nodes}
 
 
 def module_of(name: str) -> str:
