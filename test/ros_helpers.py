@@ -314,7 +314,8 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     for two process start-ups less per run; False: five processes, as ``dmpc-pitch run``.
 
     The 100 Hz topics come from processes that are still running when the plant has
-    exited, so the observer waits for all of them. /pitch/true comes from the plant,
+    exited (composed: the simulator process ends once every reader has acknowledged the
+    sensor's last Imu), so the observer waits for all of them. /pitch/true comes from the plant,
     whose writer goes away with it: an observer that fell behind on a loaded machine
     may keep only a prefix of that stream (reliable delivery is in order), so
     ``pitch_rad`` holds the ticks it has, and the plant's own count of published states
@@ -370,8 +371,12 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
         rc = procs.wait_exit(plant, timeout)
         wall = time.monotonic() - t0
         assert rc == 0, f"{plant} exited with {rc}:\n{procs.output(plant)}"
-        wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n_imu, 60.0,
-                 f"{n} commands and {n_imu} Imu samples")
+        try:
+            wait_for(lambda: obs.count("/fin/command") >= n and obs.count(imu_topic) >= n_imu, 60.0,
+                     f"{n} commands and {n_imu} Imu samples")
+        except AssertionError as exc:                # what arrived says which link lost the tail
+            raise AssertionError(f"{exc}: got {obs.count('/fin/command')} commands, "
+                                 f"{obs.count(imu_topic)} Imu samples") from None
         # the plant waits (up to plant_node.ACK_WAIT_S) until every reader acknowledged its
         # last state; a reader slower still gets a prefix (asserted by the callers)
         with contextlib.suppress(AssertionError):
