@@ -173,10 +173,10 @@ def test_fuzz_live_controller(procs, tmp_path):
     from hypothesis import strategies as st
     from test_fuzz_core import any_quat, cov0, frame, number
 
-    # the controller's own count of what it saw (/diagnostics every 20 ms: accepted +
+    # the controller's own count of what it saw (/diagnostics every 5 ms: accepted +
     # rejected) paces the sender; the watchdog itself is fuzzed in test_fuzz_core and
     # tested live in the dropout test
-    cfg = overlay(tmp_path, "fuzz", {"controller": {"safety.diagnostics_period_s": 0.02,
+    cfg = overlay(tmp_path, "fuzz", {"controller": {"safety.diagnostics_period_s": 0.005,
                                                     "safety.watchdog_periods": 100000,
                                                     "safety.startup_timeout_s": 1000.0}})
     procs.node("controller", "controller", params=[cfg])
@@ -233,7 +233,7 @@ def test_fuzz_live_controller(procs, tmp_path):
                 for fields in chunk:
                     send(dict(fields))
                 sent_ns = time.time_ns()
-                # a safety net only: the controller reports every 20 ms of its own clock
+                # a safety net only: the controller reports every 5 ms of its own clock
                 assert peer.spin_until(lambda t=sent_ns: drained(t), 300.0), \
                     f"the controller stopped reporting:\n{procs.log('controller')[-2000:]}"
                 assert procs.alive("controller"), procs.log("controller")[-2000:]
