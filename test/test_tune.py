@@ -33,9 +33,10 @@ from dmpc_pitch.tune.search import (
 from dmpc_pitch.tune.uncertainty import UncertaintyParams, plant_of, plants, sample_set
 
 BASE = Scenario(timing=TimingParams(physics_rate_hz=400.0))
-#: a search small enough for a test (a few seconds)
-TINY = ["--popsize", "2", "--maxiter", "1", "--search-samples", "2", "--samples", "4", "--rounds", "1",
-        "--verify-top", "1", "--search-duration-s", "8"]
+#: a search small enough for a test (a few seconds): one member per parameter, the search set
+#: the nominal point and the corners, the shortest runs the settled check allows
+TINY = ["--popsize", "1", "--maxiter", "1", "--search-samples", "0", "--samples", "4", "--rounds", "1",
+        "--verify-top", "1", "--search-duration-s", "5.5"]
 
 
 # --------------------------------------------------------------------------------------
@@ -200,9 +201,9 @@ def test_chunks_split_the_same_runs_whatever_their_size():
 def test_short_search_improves_on_the_paper_compensator():
     """The paper's gains are in the first generation: the search can only do as well or better."""
     unc = UncertaintyParams(samples=4)
-    sp = SearchParams(popsize=3, maxiter=2, search_samples=2, rounds=1, verify_top=1, search_duration_s=10.0)
-    h = tune_controller(InProcess(), BASE, "compensator", unc, RequirementParams(), sp, 12.0, lambda s: None)
-    assert len(h.evaluations) == 3 * 4 * 3                          # population x (1 + generations)
+    sp = SearchParams(popsize=2, maxiter=2, search_samples=0, rounds=1, verify_top=1, search_duration_s=6.0)
+    h = tune_controller(InProcess(), BASE, "compensator", unc, RequirementParams(), sp, 8.0, lambda s: None)
+    assert len(h.evaluations) == 2 * 4 * 3                          # population x (1 + generations)
     paper = [e for e in h.evaluations if e.params == space_of("compensator", sp, BASE.Ts_s).params(
         space_of("compensator", sp, BASE.Ts_s).vector(base_params(BASE, "compensator")))]
     assert paper and min(e.score for e in h.evaluations) <= paper[0].score
@@ -318,7 +319,7 @@ def test_non_decomposable_model_and_g0_zero_are_one_line(capsys, tmp_path):
 
 
 def test_no_feasible_design_is_reported_and_the_best_written(tmp_path, capsys):
-    """A phase margin of 89 deg over the box with 2 % settling in 8 s: no design has it."""
+    """A phase margin of 89 deg over the box: no design has it."""
     rc, out = _run_cli(["--in-process", "--controller", "compensator", "--out", str(tmp_path),
                         "--min-phase-margin-deg", "89", *TINY], capsys)
     assert rc == 1
@@ -331,8 +332,8 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
     """SIGINT during the search (after the first generation's line): exit 130, files written."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "dmpc_pitch.tune.cli", "--in-process", "--controller", "dmpc",
-           "--out", str(tmp_path), "--popsize", "2", "--maxiter", "50", "--search-samples", "2",
-           "--samples", "4", "--search-duration-s", "8"]
+           "--out", str(tmp_path), "--popsize", "1", "--maxiter", "50", "--search-samples", "0",
+           "--samples", "4", "--search-duration-s", "5.5"]
     err_path = tmp_path / "stderr.txt"
     err_file = open(err_path, "w")     # noqa: SIM115 - a file, not a pipe: it never fills up
     # SIGINT at its default in the child (a test run started in the background ignores it)

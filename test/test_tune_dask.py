@@ -11,7 +11,7 @@ from dmpc_pitch.config.scenario import Scenario
 from dmpc_pitch.core.params import TimingParams
 from dmpc_pitch.tune.requirements import RequirementParams
 from dmpc_pitch.tune.scaleout import LEAN_WORKER_CONFIG, DaskPool, InProcess
-from dmpc_pitch.tune.search import SearchParams, base_params, make_problem, tune_controller, verify
+from dmpc_pitch.tune.search import SearchParams, base_params, make_problem, space_of, tune_controller, verify
 from dmpc_pitch.tune.uncertainty import UncertaintyParams, sample_set
 
 BASE = Scenario(timing=TimingParams(physics_rate_hz=400.0))
@@ -55,11 +55,15 @@ def test_monte_carlo_on_dask_equals_in_process_to_the_bit(pool, kind):
 
 
 def test_search_on_dask_equals_in_process_to_the_bit(pool):
+    """Two generations after the first (the deferred update through the pool), the smallest
+    population (one per parameter) on the nominal point and the corners, the shortest runs the
+    settled check allows: what is compared is the order and the bits, not the design."""
     unc = UncertaintyParams(samples=3)
-    sp = SearchParams(popsize=2, maxiter=2, search_samples=2, rounds=1, verify_top=1, search_duration_s=7.0)
+    sp = SearchParams(popsize=1, maxiter=2, search_samples=0, rounds=1, verify_top=1, search_duration_s=5.5)
     req = RequirementParams()
-    h1 = tune_controller(InProcess(), BASE, "dmpc", unc, req, sp, 8.0, lambda s: None)
-    h2 = tune_controller(pool, BASE, "dmpc", unc, req, sp, 8.0, lambda s: None)
+    h1 = tune_controller(InProcess(), BASE, "dmpc", unc, req, sp, 6.0, lambda s: None)
+    h2 = tune_controller(pool, BASE, "dmpc", unc, req, sp, 6.0, lambda s: None)
+    assert len(h1.evaluations) == 3 * len(space_of("dmpc", sp, BASE.Ts_s).bounds)
     assert [e.params for e in h1.evaluations] == [e.params for e in h2.evaluations]
     assert [e.score for e in h1.evaluations] == [e.score for e in h2.evaluations]
     assert h1.chosen.params == h2.chosen.params and h1.chosen.summary == h2.chosen.summary
@@ -73,7 +77,7 @@ def test_an_existing_scheduler_by_address(pool, capsys, tmp_path):
     cluster = pool.cluster
     rc = cli.main(["tune", "--scheduler", cluster.scheduler_address, "--controller", "compensator",
                    "--out", str(tmp_path), "--popsize", "2", "--maxiter", "1", "--search-samples", "1",
-                   "--samples", "2", "--rounds", "1", "--verify-top", "1", "--search-duration-s", "7"])
+                   "--samples", "2", "--rounds", "1", "--verify-top", "1", "--search-duration-s", "5.5"])
     out = capsys.readouterr()
     assert rc in (0, 1), out.err
     assert f"pool: Dask scheduler {cluster.scheduler_address}" in out.out
@@ -95,8 +99,8 @@ def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
     import psutil
 
     cmd = [sys.executable, "-m", "dmpc_pitch.tune.cli", "--controller", "dmpc", "--workers", "2",
-           "--out", str(tmp_path), "--popsize", "2", "--maxiter", "50", "--search-samples", "2",
-           "--samples", "4", "--search-duration-s", "8"]
+           "--out", str(tmp_path), "--popsize", "1", "--maxiter", "50", "--search-samples", "0",
+           "--samples", "4", "--search-duration-s", "5.5"]
     err_path = tmp_path / "stderr.txt"
     with open(err_path, "w") as err:
         # SIGINT at its default in the child (a test run started in the background ignores it)
