@@ -210,11 +210,18 @@ def frequency_grid(Ts_s: float, n: int = 2000) -> np.ndarray:
     return np.logspace(-3.0, np.log10(0.9999 * np.pi / Ts_s), n)
 
 
+#: points of ``margins``' default grid: python-control's FRD method evaluates its spline one
+#: frequency at a time, so its cost is the grid's length; on this package's loops (both laws,
+#: the corners of the box, Ts 5-20 ms) 800 points give the margins of a 2000-point grid to
+#: 3e-5 (gain margin, stability margin) and 2e-8 (phase margin, crossover, delay margin) relative
+MARGIN_GRID_POINTS = 800
+
+
 def margins(L: ct.StateSpace, omega_rad_s: np.ndarray | None = None) -> dict:
     """Gain, phase and delay margins of the discrete loop L (python-control, all crossovers).
 
     The crossings are found by ``control.stability_margins`` on the frequency response
-    of L over ``omega_rad_s`` (default ``frequency_grid``): its polynomial method is
+    of L over ``omega_rad_s`` (default ``frequency_grid`` of ``MARGIN_GRID_POINTS``): its polynomial method is
     ill-conditioned for loops of this order (17-20 states) and reports spurious
     crossings near w = 0. The Nyquist frequency, where L is real, is checked directly.
 
@@ -226,7 +233,8 @@ def margins(L: ct.StateSpace, omega_rad_s: np.ndarray | None = None) -> dict:
     (min PM/w_c over the crossovers; 0 if the loop is unstable), ``stability_margin``
     (min |1 + L|), ``closed_loop_stable``, ``open_loop_unstable_poles``.
     """
-    omega = frequency_grid(L.dt) if omega_rad_s is None else np.asarray(omega_rad_s, float)
+    omega = (frequency_grid(L.dt, MARGIN_GRID_POINTS) if omega_rad_s is None
+             else np.asarray(omega_rad_s, float))
     gm, pm, sm, w180, wc, _ws = ct.stability_margins(ct.frd(L, omega), returnall=True)
     gm, pm, wc = np.atleast_1d(gm), np.atleast_1d(pm), np.atleast_1d(wc)
     nyquist = complex(np.squeeze(L(-1.0)))        # L(-1) is real: a -180 deg crossing if < 0
