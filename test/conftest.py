@@ -4,6 +4,7 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
 from checkout import ROOT
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -49,6 +50,30 @@ if str(ROOT) not in sys.path:
 # --------------------------------------------------------------------------------------
 _FILE_S: dict[str, float] = {}
 _FILE_N: dict[str, int] = {}
+_FILE_CPU: dict[str, list[float]] = {}
+
+
+def _cpu_s() -> tuple[float, float]:
+    """CPU seconds (user + system) of this process and of its children that have ended."""
+    t = os.times()
+    return t.user + t.system, t.children_user + t.children_system
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    item._cpu_mark = _cpu_s()
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Each phase's CPU (the test process, its ended children: node processes, CLIs) goes
+    with its report, so a parallel run's controller process sums the workers' too."""
+    outcome = yield
+    now = _cpu_s()
+    mark = getattr(item, "_cpu_mark", now)
+    item._cpu_mark = now
+    outcome.get_result().user_properties.append(("cpu_s", (now[0] - mark[0], now[1] - mark[1])))
 
 
 def pytest_runtest_logreport(report) -> None:
@@ -56,6 +81,11 @@ def pytest_runtest_logreport(report) -> None:
     of a parallel run too: the workers' reports reach it)."""
     path = report.nodeid.split("::", 1)[0]
     _FILE_S[path] = _FILE_S.get(path, 0.0) + float(getattr(report, "duration", 0.0) or 0.0)
+    cpu = _FILE_CPU.setdefault(path, [0.0, 0.0])
+    for key, value in report.user_properties:
+        if key == "cpu_s":
+            cpu[0] += value[0]
+            cpu[1] += value[1]
     if report.when == "call":
         _FILE_N[path] = _FILE_N.get(path, 0) + 1
 
@@ -64,6 +94,12 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
     if config.getoption("durations", None) is None or not _FILE_S:
         return
     total = sum(_FILE_S.values())
-    terminalreporter.section(f"test time per file ({total:.0f} s in all)")
+    own = sum(c[0] for c in _FILE_CPU.values())
+    kids = sum(c[1] for c in _FILE_CPU.values())
+    terminalreporter.section(f"test time per file ({total:.0f} s in all; CPU {own:.0f} s in the test "
+                             f"processes, {kids:.0f} s in the processes they started)")
+    terminalreporter.write_line("  wall s  CPU s  CPU s of its processes")
     for path, s in sorted(_FILE_S.items(), key=lambda kv: -kv[1])[:25]:
-        terminalreporter.write_line(f"{s:8.1f} s {_FILE_N.get(path, 0):4d} tests  {path}")
+        c = _FILE_CPU.get(path, [0.0, 0.0])
+        n = _FILE_N.get(path, 0)
+        terminalreporter.write_line(f"{s:8.1f} {c[0]:6.1f} {c[1]:6.1f}  {n:4d} tests  {path}")
