@@ -12,6 +12,7 @@ each other. Every process is ended by PID at the end of its test; figures are pr
 (``pytest -s``) for the report.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -45,6 +46,23 @@ def _rt_prefix(priority: int = 20) -> list[str]:
 
 #: the loop's processes and the observer (module doc)
 RT = _rt_prefix()
+
+
+@contextlib.contextmanager
+def rt_test_process(priority: int = 20):
+    """This process at the loops' real-time priority while the block runs, where the OS allows
+    it, for a test whose telemetry source is the test process itself (its rclpy threads,
+    created inside the block, inherit it): beside busy processes the source then keeps up
+    with the controller it feeds, as the loops' own source nodes do."""
+    try:
+        Placement(rt_priority=priority).apply()
+    except OSError:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 #: serial: its loops run at a real-time priority, above every normal process: beside them a
 #: parallel worker's real-time tests lost messages (a recorder missed /clock samples of a
@@ -168,11 +186,8 @@ QUIET = 5
 
 
 def test_fuzz_live_controller(procs, tmp_path):
-    """>= 10 000 random and malformed Imu messages into a running controller process."""
-    from hypothesis import HealthCheck, given, settings
-    from hypothesis import strategies as st
-    from test_fuzz_core import any_quat, cov0, frame, number
-
+    """>= 10 000 random and malformed Imu messages into a running controller process; the
+    sender (this process) at the controller's real-time priority (rt_test_process)."""
     # the controller's own count of what it saw (/diagnostics every 5 ms: accepted +
     # rejected) paces the sender; the watchdog itself is fuzzed in test_fuzz_core and
     # tested live in the dropout test
@@ -180,6 +195,16 @@ def test_fuzz_live_controller(procs, tmp_path):
                                                     "safety.watchdog_periods": 100000,
                                                     "safety.startup_timeout_s": 1000.0}})
     procs.node("controller", "controller", params=[cfg])
+    with rt_test_process():
+        _fuzz_live(procs)
+    assert "Traceback" not in procs.log("controller")
+
+
+def _fuzz_live(procs) -> None:
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+    from test_fuzz_core import any_quat, cov0, frame, number
+
     peer = Peer()
     try:
         wait_subscribed(peer, procs, "controller")
@@ -255,7 +280,6 @@ def test_fuzz_live_controller(procs, tmp_path):
             int(diag.get("failsafe_ticks", 0))                # at most one command per law tick
     finally:
         peer.close()
-    assert "Traceback" not in procs.log("controller")
 
 
 # --------------------------------------------------------------------------------------
