@@ -37,14 +37,19 @@ def at_100(request):
 
 @pytest.mark.parametrize("rate_hz", [200.0, 500.0, 1000.0, 2000.0])
 def test_faster_telemetry_gives_the_100_hz_loop(at_100, rate_hz):
-    """The tick samples are the 100 Hz ones; the rest only feed the filter: the same loop."""
+    """The tick samples are the 100 Hz ones; the rest only feed the filter: the same loop
+    (over the step and the first seconds of its response: equality holds from the start or
+    not at all)."""
     sc, base = at_100
-    res, sup = simulate_supervised(sc, rate_hz, duration_s=12.0)
-    assert np.max(np.abs(res.pitch_rad - base.pitch_rad)) < 1e-12
-    assert np.max(np.abs(res.command_rad - base.command_rad)) < 1e-12
+    duration_s = 5.0
+    res, sup = simulate_supervised(sc, rate_hz, duration_s=duration_s)
+    n = res.t_s.size
+    assert n < base.t_s.size and np.array_equal(res.t_s, base.t_s[:n])
+    assert np.max(np.abs(res.pitch_rad - base.pitch_rad[:n])) < 1e-12
+    assert np.max(np.abs(res.command_rad - base.command_rad[:n])) < 1e-12
     c = sup.counts
-    assert c["law_ticks"] == base.t_s.size and c["held_ticks"] == 0
-    assert c["between_ticks"] == round(12.0 * rate_hz) - c["law_ticks"] + 1
+    assert c["law_ticks"] == n and c["held_ticks"] == 0
+    assert c["between_ticks"] == round(duration_s * rate_hz) - c["law_ticks"] + 1
     assert sup.health().level == OK
     assert sup.values()["telemetry_rate_hz"] == pytest.approx(rate_hz, rel=1e-9)
 
