@@ -16,7 +16,9 @@ from dmpc_pitch.repro.report import f, vec
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro")
-    assert main(["reproduce", "--quick", "--quiet", "--out-dir", str(out)]) == 0
+    # the physics at 2.5 ms (the package default; the reproduction's own default is 1 ms):
+    # what is checked here is the report's make-up and the gains, not the fidelity of the sims
+    assert main(["reproduce", "--quick", "--quiet", "--physics-dt", "0.0025", "--out-dir", str(out)]) == 0
     return out, (out / "paper_reproduction.md").read_text(encoding="utf-8")
 
 
