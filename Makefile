@@ -23,6 +23,9 @@ SOURCES := $(shell find dmpc_pitch -name '*.py') setup.py setup.cfg package.xml 
 # tests that must run alone (pytest marker serial: a real-time loop pinned to one CPU, busy
 # processes); each worker holds a ROS domain of its own (test/conftest.py)
 PARALLEL := -n 2 --dist loadfile
+# the serial part collects only the files that mark tests serial (collecting every file costs
+# each pytest process about 5 s of CPU, 15 s beside four busy processes)
+SERIAL_FILES = $(shell grep -l "mark\.serial" test/test_*.py)
 # every full run lists its slowest tests, so each CI log says where the time went
 DURATIONS := --durations=25
 # the quick tier (make check): the ROS-free tests and one graph smoke test per law;
@@ -69,7 +72,7 @@ browser:
 test: install browser
 	$(VENV)/bin/ruff check .
 	$(VPY) -m pytest -q $(DURATIONS) $(PARALLEL) -m "not serial"
-	$(VPY) -m pytest -q $(DURATIONS) -m serial
+	$(VPY) -m pytest -q $(DURATIONS) -m serial $(SERIAL_FILES)
 
 # the edit loop: lint, the core's tests and a graph smoke test (about a minute)
 check: install
@@ -86,7 +89,7 @@ LOAD ?= 4
 test-load: install browser
 	$(VENV)/bin/ruff check .
 	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(DURATIONS) $(PARALLEL) -m "not serial"
-	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(DURATIONS) -m serial
+	$(VPY) -m dmpc_pitch.bench.load $(LOAD) -- $(VPY) -m pytest -q $(DURATIONS) -m serial $(SERIAL_FILES)
 
 lint: $(VENV)/.deps
 	$(VENV)/bin/ruff check .
