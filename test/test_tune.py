@@ -371,3 +371,28 @@ def test_ctrl_c_stops_cleanly_and_writes_what_was_found(tmp_path):
     assert "runs of the uncertainty set:" not in head
     assert "dmpc, tuned (search set only: not verified, interrupted)" in report
     assert "evaluated before the interrupt, in round 1" in report and "0 round(s)" not in report
+
+
+def test_sigint_is_held_until_the_block_ends():
+    """Ctrl-C inside ``sigint_held`` (where the Dask pool calls distributed): no
+    KeyboardInterrupt inside the block, where it could leave a lock of distributed's held; one
+    as the block ends, from the package's own code; none with ``raise_at_end=False``."""
+    from dmpc_pitch.tune.scaleout import sigint_held
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        seen = []
+        with pytest.raises(KeyboardInterrupt), sigint_held() as held:
+            os.kill(os.getpid(), signal.SIGINT)
+            while not held.pending:               # the handler runs in this thread, soon
+                time.sleep(0.001)
+            seen.append("the block went on")
+        assert seen == ["the block went on"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        with sigint_held(raise_at_end=False) as held:
+            os.kill(os.getpid(), signal.SIGINT)
+            while not held.pending:
+                time.sleep(0.001)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, old)

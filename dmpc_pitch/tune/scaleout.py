@@ -15,7 +15,11 @@ the same results in process and on any cluster, to the bit (``test/test_tune_das
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Sequence
 
 #: the embedded workers' own monitoring that competes with the work for the GIL, off: the
@@ -60,51 +64,58 @@ class DaskPool:
         from distributed import Client, LocalCluster
 
         self.cluster = None
-        if scheduler:
-            self.client = Client(scheduler, timeout="20s")
-            self.description = f"Dask scheduler {scheduler}"
-        else:
-            # one BLAS thread per worker process (the matrices are tiny; see dmpc_pitch/__init__)
-            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-                os.environ.setdefault(var, "1")
-            # the worker processes ignore SIGINT (an ignored signal stays ignored across exec):
-            # a terminal's Ctrl-C reaches the whole process group, and only this process should
-            # act on it (stop the search, write what was found, then stop the cluster)
-            import signal
-            import threading
-
-            main = threading.current_thread() is threading.main_thread()
-            old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-            try:
-                # the nannies hand the configuration of this moment to their workers
-                level = logging.CRITICAL if silence_logs else logging.INFO
-                with dask.config.set(LEAN_WORKER_CONFIG if lean else {}):
-                    self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
-                                                processes=True, host="127.0.0.1",
-                                                dashboard_address="127.0.0.1:0", silence_logs=level)
-            finally:
-                if main:
-                    signal.signal(signal.SIGINT, old)
-            self.client = Client(self.cluster)
-            self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
-        self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
         self._shared = (None, None)          # (object, its future on the cluster)
+        # Ctrl-C while the cluster starts: held (sigint_held), then what started is stopped
+        with sigint_held(raise_at_end=False) as held:
+            if scheduler:
+                self.client = Client(scheduler, timeout="20s")
+                self.description = f"Dask scheduler {scheduler}"
+            else:
+                # one BLAS thread per worker process (the matrices are tiny; see dmpc_pitch/__init__)
+                for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+                    os.environ.setdefault(var, "1")
+                # the worker processes ignore SIGINT (an ignored signal stays ignored across exec):
+                # a terminal's Ctrl-C reaches the whole process group, and only this process should
+                # act on it (stop the search, write what was found, then stop the cluster)
+                main = threading.current_thread() is threading.main_thread()
+                old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+                try:
+                    # the nannies hand the configuration of this moment to their workers
+                    level = logging.CRITICAL if silence_logs else logging.INFO
+                    with dask.config.set(LEAN_WORKER_CONFIG if lean else {}):
+                        self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                                                    processes=True, host="127.0.0.1",
+                                                    dashboard_address="127.0.0.1:0", silence_logs=level)
+                finally:
+                    if main:
+                        signal.signal(signal.SIGINT, old)
+                self.client = Client(self.cluster)
+                self.description = f"local Dask cluster, {workers} worker processes on 127.0.0.1"
+            self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        if held.pending:
+            self.close()
+            raise KeyboardInterrupt
 
     def map(self, fn: Callable, items: Sequence, shared=None) -> list:
+        """The results in order; Ctrl-C is held while distributed runs (``sigint_held``):
+        the tasks are cancelled and KeyboardInterrupt is raised here once they are."""
         items = list(items)
         if not items:
             return []
-        shared_f = self._scattered(shared)
-        futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
-        try:
-            return self.client.gather(futures)
-        except KeyboardInterrupt:
-            quiet_shutdown()            # Ctrl-C: no tracebacks from the cancelled gathers
-            self.client.cancel(futures)
-            raise
-        except BaseException:
-            self.client.cancel(futures)
-            raise
+        with sigint_held() as held:
+            shared_f = self._scattered(shared)
+            futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
+            try:
+                # a future's state is local: polling it takes no lock of distributed's
+                while not held.pending and not all(f.done() for f in futures):
+                    time.sleep(POLL_S)
+                if not held.pending:
+                    return self.client.gather(futures)
+            except BaseException:
+                self.client.cancel(futures)
+                raise
+            self.client.cancel(futures)             # Ctrl-C: raised as the block ends
+        raise AssertionError("unreachable: sigint_held raises KeyboardInterrupt")
 
     def _scattered(self, shared):
         """The cluster's copy of ``shared``: sent once while the same object is passed (a
@@ -119,22 +130,69 @@ class DaskPool:
 
     def warm_up(self) -> None:
         """Import the package on every worker (the first task's import is not work)."""
-        self.client.run(_import_package)
+        with sigint_held():
+            self.client.run(_import_package)
 
     def close(self) -> None:
+        """Stop the client (and the embedded cluster); a Ctrl-C meanwhile is ignored (the
+        stop is what it would ask for)."""
         self._shared = (None, None)
-        try:
-            self.client.close()
-        finally:
-            if self.cluster is not None:
-                self.cluster.close()
-                self.cluster = None
+        with sigint_held(raise_at_end=False):
+            try:
+                self.client.close()
+            finally:
+                if self.cluster is not None:
+                    self.cluster.close()
+                    self.cluster = None
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+#: how often a map looks at its tasks' state [s]
+POLL_S = 0.02
+
+
+class Held:
+    """What ``sigint_held`` saw: ``pending`` once a SIGINT arrived."""
+
+    pending = False
+
+
+@contextlib.contextmanager
+def sigint_held(raise_at_end: bool = True):
+    """Ctrl-C (SIGINT) while the block runs is held, not raised inside distributed's calls.
+
+    Raised by the signal handler, a KeyboardInterrupt can land between a lock's acquire and
+    the block that releases it (CPython does not ensure a ``with`` block's exit there): in
+    ``threading.Event.wait`` inside distributed's ``sync`` it left the Event's lock held, the
+    IO-loop thread then waited on it forever to set the Event, and stopping the cluster after
+    the interrupt hung (seen beside four busy processes: ``dmpc-pitch tune`` after Ctrl-C).
+    Here the handler only records the signal (``Held.pending``, and silences the loggers of
+    ``quiet_shutdown``); the block looks at it and ends early, and at its end KeyboardInterrupt
+    is raised from this function (``raise_at_end``) or dropped. Outside the main thread, or
+    where SIGINT is not handled by Python code (ignored, default), the block runs as is."""
+    held = Held()
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.getsignal(signal.SIGINT) if main else None
+    if not callable(old):
+        yield held
+        return
+
+    def on_sigint(signum, frame):
+        quiet_shutdown()
+        held.pending = True
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield held
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if held.pending and raise_at_end:
+        raise KeyboardInterrupt
 
 
 def quiet_on_sigint():
