@@ -130,3 +130,46 @@ def test_ctrl_c_to_the_process_group_stops_search_and_cluster_cleanly(tmp_path):
     assert len(children) >= 2                              # the worker processes existed ...
     gone, alive = psutil.wait_procs(children, timeout=30)
     assert not alive, alive                                # ... and are gone
+
+
+def test_ctrl_c_at_any_moment_of_a_map_leaves_the_cluster_serving(pool):
+    """SIGINT at random moments of 30 maps on the module's cluster: each map returns its
+    results or raises KeyboardInterrupt, none hangs (a KeyboardInterrupt raised inside
+    distributed's calls could leave one of its locks held and hang the next call), and the
+    cluster still serves afterwards."""
+    import os
+    import random
+    import signal
+    import threading
+    import time
+
+    def _busy_2ms(shared, x):            # local: sent to the workers by value
+        import time
+
+        t = time.perf_counter()
+        while time.perf_counter() - t < 0.002:
+            pass
+        return 2 * x
+
+    rng = random.Random(3)
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    outcomes = {"results": 0, "interrupted": 0}
+    try:
+        for _ in range(30):
+            timer = threading.Timer(rng.uniform(0.0, 0.2), os.kill, (os.getpid(), signal.SIGINT))
+            try:
+                timer.start()
+                try:
+                    assert pool.map(_busy_2ms, list(range(20))) == [2 * x for x in range(20)]
+                    outcomes["results"] += 1
+                except KeyboardInterrupt:
+                    outcomes["interrupted"] += 1
+                timer.join()                 # the signal is sent: let its handler run here
+                time.sleep(0.01)
+            except KeyboardInterrupt:
+                pass                         # it came after the map had returned
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert outcomes["interrupted"] >= 5, outcomes
+    assert pool.map(_busy_2ms, [1, 2, 3]) == [2, 4, 6]
+    assert pool.client.submit(sum, [1, 2]).result(timeout=60) == 3
