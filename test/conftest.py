@@ -46,24 +46,6 @@ if str(ROOT) not in sys.path:
 
 
 # --------------------------------------------------------------------------------------
-# the longest files first
-# --------------------------------------------------------------------------------------
-#: the files that take longest (docs/testing.md, the per-file table: beside four busy
-#: processes, longest first); a parallel run hands out whole files in collection order, so
-#: these go first and the short files fill in at the end (collected in name order, the
-#: tuning files, among the longest, came last and one worker ran them while the other had
-#: nothing left). A file missing here only runs later; nothing is skipped.
-LONGEST_FIRST = ("test_tune_dask.py", "test_launcher.py", "test_graph.py", "test_tune.py",
-                 "test_bag_recorder.py", "test_repro.py", "test_telemetry_rate.py", "test_nodes.py",
-                 "test_flight_logs.py", "test_demo.py", "test_live.py", "test_replay.py")
-
-
-def pytest_collection_modifyitems(session, config, items) -> None:
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))      # stable: files stay whole
-
-
-# --------------------------------------------------------------------------------------
 # where the time goes, per file (with --durations: make test, make test-load)
 # --------------------------------------------------------------------------------------
 _FILE_S: dict[str, float] = {}

@@ -39,7 +39,7 @@ import numpy as np
 import pytest
 from checkout import ROOT
 
-from dmpc_pitch.config.kinds import CONTROLLER_NODE, DEFAULT_CONFIG
+from dmpc_pitch.config.kinds import COMPOSED, CONTROLLER_NODE, DEFAULT_CONFIG
 from dmpc_pitch.launcher import ros_param_value
 
 PREFIX = ROOT / "install" / "dmpc_pitch"
@@ -348,8 +348,6 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     params["plant"]["stats_path"] = str(stats)
     obs = Observer(procs.domain, {"/pitch/true": Float64, imu_topic: Imu, "/fin/command": Float64})
     try:
-        from dmpc_pitch.config.kinds import COMPOSED
-
         composed = COMPOSED["simulator"].nodes if sim_process else ()
         plant = "simulator" if sim_process else "plant"
         processes = [(n, (n,)) for n in ("actuator", "sensor", exe, "reference", "plant")

@@ -102,20 +102,21 @@ class DaskPool:
         items = list(items)
         if not items:
             return []
-        with sigint_held() as held:
+        with sigint_held(raise_at_end=False) as held:
             shared_f = self._scattered(shared)
             futures = self.client.map(fn, [shared_f] * len(items), items, pure=False)
+            results = None                          # a list once gathered
             try:
                 # a future's state is local: polling it takes no lock of distributed's
                 while not held.pending and not all(f.done() for f in futures):
                     time.sleep(POLL_S)
-                if not held.pending:
-                    return self.client.gather(futures)
-            except BaseException:
-                self.client.cancel(futures)
-                raise
-            self.client.cancel(futures)             # Ctrl-C: raised as the block ends
-        raise AssertionError("unreachable: sigint_held raises KeyboardInterrupt")
+                results = None if held.pending else self.client.gather(futures)
+            finally:
+                if held.pending or results is None:
+                    self.client.cancel(futures)
+        if held.pending:
+            raise KeyboardInterrupt
+        return results
 
     def _scattered(self, shared):
         """The cluster's copy of ``shared``: sent once while the same object is passed (a
@@ -200,9 +201,6 @@ def quiet_on_sigint():
     ``quiet_shutdown`` and then raises KeyboardInterrupt as usual. Distributed's own
     interrupt handling can log a traceback at that moment (``sync.<locals>.cancel``: a
     NameError inside distributed, seen under load), before any except clause runs."""
-    import contextlib
-    import signal
-    import threading
 
     @contextlib.contextmanager
     def active():
