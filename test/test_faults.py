@@ -95,10 +95,15 @@ def overlay(tmp: Path, name: str, sections: dict) -> Path:
 
 #: the fault tests use a faster DMPC (Tr = 1 s settles in about 4 s, Tr = 7 s in 27 s)
 FAST = {"controller": {"Tr_s": 1.0, "safety.diagnostics_period_s": 0.25},
-        # the step at 6 s: a node started late is discovered within one Fast DDS announcement
-        # period (3 s) even when its first announcements are lost on a loaded machine (at
-        # 2.5 s the observer sometimes matched the reference publisher after the step)
-        "reference": {"start_s": 6.0, "amplitude_rad": 0.1, "duration_s": 0.0}}
+        # the reference node starts with the loop, right after the observer, and its profile
+        # at the first fin command it hears (the loop closed, as the simulated plant's first
+        # Imu would be without the relay in between); the step 4 s later: the observer has
+        # had the whole start-up and more than one Fast DDS announcement period (3 s) to
+        # match the reference publisher, even when first announcements are lost on a loaded
+        # machine (started only after the loop had closed, at 2.5 s the observer sometimes
+        # matched it after the step)
+        "reference": {"start_s": 4.0, "amplitude_rad": 0.1, "duration_s": 0.0,
+                      "start_on": "fin/command", "start_timeout_s": 600.0}}
 
 
 # --------------------------------------------------------------------------------------
@@ -127,6 +132,10 @@ class Peer:
         self.node.create_subscription(Float64, "fin/command", lambda m: self.commands.append(m.data),
                                       QoSProfile(depth=1000))
         self.node.create_subscription(DiagnosticArray, "diagnostics", self._on_diag, QoSProfile(depth=100))
+        self.references: list[float] = []                # when each /pitch/reference came [monotonic s]
+        self.node.create_subscription(Float64, "pitch/reference",
+                                      lambda m: self.references.append(time.monotonic()),
+                                      QoSProfile(depth=100))
 
     def _on_diag(self, msg) -> None:
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
@@ -294,12 +303,14 @@ def py(module: str, *args: str) -> list[str]:
 
 
 class Loop:
-    """plant, actuator, sensor (on imu_raw), relay, controller, observer [, recorder];
-    the reference is started last, once the loop is closed."""
+    """observer, reference, plant, actuator, sensor (on imu_raw), relay, controller
+    [, recorder], and a peer node in this process. The reference starts with the rest and its
+    profile at the first fin command (FAST); ``reference=False`` leaves it to
+    ``start_reference``."""
 
     def __init__(self, folder: Path, relay_args=(), controller="controller", params=None,
                  prefix_rest=(), prefix_controller=(), env_rest=None, env_controller=None, peer=True,
-                 record=False):
+                 record=False, reference=True):
         folder.mkdir(parents=True, exist_ok=True)
         self.folder = folder
         self.procs = Processes(folder)
@@ -308,9 +319,13 @@ class Loop:
         self.prefix_rest, self.env_rest = list(prefix_rest) + RT, env_rest
         self.prefix_controller, self.env_controller = list(prefix_controller) + RT, env_controller
         rest = dict(prefix=self.prefix_rest, env=env_rest)
+        # the peer first: its subscriptions match the nodes while they start
+        self.peer = Peer() if peer else None
         self.npz = folder / "observed.npz"
         self.procs.start("observer", py("dmpc_pitch.bench.fault_tools", "observe", str(self.npz), *OBSERVED),
                          **rest)
+        if reference:
+            self.start_reference()
         self.bag_dir = folder / "bag"
         if record:
             self.procs.start("recorder", py("dmpc_pitch.bag.recorder_node", "--ros-args", "-p",
@@ -322,7 +337,6 @@ class Loop:
         self.procs.start("relay", py("dmpc_pitch.bench.fault_tools", *relay_args, "--stats",
                                      str(self.relay_stats)), **rest)
         self.start_controller("controller")
-        self.peer = Peer() if peer else None
 
     def start_controller(self, name: str):
         return self.procs.node(name, self.kind, params=[self.params],
@@ -374,14 +388,10 @@ def step_response(d: dict, amplitude: float = 0.1):
 
 
 def run_step(loop: Loop, after_step_s: float) -> None:
-    """Close the loop, start the reference, run ``after_step_s`` past its step."""
+    """Until the loop is closed and the reference's profile has started, then
+    ``after_step_s`` past its step."""
     loop.wait_commands()
-    refs = []
-    from std_msgs.msg import Float64
-
-    loop.peer.node.create_subscription(Float64, "pitch/reference",
-                                       lambda m: refs.append(time.monotonic()), 10)
-    loop.start_reference()
+    refs = loop.peer.references
     assert loop.peer.spin_until(lambda: bool(refs), 120.0), loop.procs.log("reference")[-1000:]
     seen = Path(f"{loop.npz}.seen_pitch_reference")           # the observer has it too
     assert loop.peer.spin_until(seen.exists, 60.0), "the observer never saw /pitch/reference"
@@ -595,7 +605,7 @@ def test_two_hosts_over_a_veth_pair(tmp_path, two_hosts):
                 prefix_controller=["ip", "netns", "exec", h["a"]],
                 env_rest={**dds, "ROS_STATIC_PEERS": h["ip_a"]},
                 env_controller={**dds, "ROS_STATIC_PEERS": h["ip_b"]}, peer=False,
-                params={"reference": ref})
+                params={"reference": ref}, reference=False)
     try:
         deadline = time.monotonic() + 120.0
         while "DMPC gains" not in loop.procs.log("controller") and time.monotonic() < deadline:
