@@ -8,7 +8,10 @@ instant to the next by the exact discretization of the chosen input hold:
 
 Discretizations come from scipy (``scipy.linalg.expm`` of the augmented matrix, the same
 construction as ``scipy.signal.cont2discrete``) and are cached per step length in
-integer nanoseconds, so a fixed-rate loop computes them once.
+integer nanoseconds, so a fixed-rate loop computes them once. A step itself is done on
+Python floats, not numpy arrays: the blocks have two to four states, where each numpy
+call costs more than the arithmetic (about 5x the time per step of the offline loop and of
+the simulator nodes).
 
 The single-input conversions ``tf2ss``, ``ss2tf`` and ``cont2discrete`` are
 scipy.signal's own formulas (scipy 1.17, ``signal._lti_conversion``), written out here
@@ -20,6 +23,7 @@ scipy.signal on random systems. Only scipy.linalg and numpy are imported.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 import scipy.linalg
@@ -185,17 +189,27 @@ class LTIBlock:
         """Set time ``t_ns`` and input ``u0``; ``steady`` puts x at equilibrium for u0."""
         n = self.ss.n
         if steady and u0 != 0.0:
-            self.x = -np.linalg.solve(self.ss.A, self.ss.B[:, 0] * u0)
+            self.x = [float(v) for v in -np.linalg.solve(self.ss.A, self.ss.B[:, 0] * u0)]
         else:
-            self.x = np.zeros(n)
+            self.x = [0.0] * n
         self.t_ns = int(t_ns)
         self.u = float(u0)
+        # y = C x + D u as rows of Python floats (see the module docstring)
+        self._out_rows = tuple((tuple(float(c) for c in crow), float(d))
+                               for crow, d in zip(self.ss.C, self.ss.D[:, 0], strict=True))
 
     def matrices(self, dt_ns: int):
+        """(Phi, G0, G1) of a step of ``dt_ns`` as numpy arrays (G0, G1 as vectors)."""
+        return self._matrices(dt_ns)[0]
+
+    def _matrices(self, dt_ns: int):
         mats = self._cache.get(dt_ns)
         if mats is None:
             Phi, G0, G1 = discretize(self.ss, dt_ns * 1e-9, self.hold)
-            mats = (Phi, G0[:, 0].copy(), G1[:, 0].copy())
+            arrays = (Phi, G0[:, 0].copy(), G1[:, 0].copy())
+            rows = tuple((tuple(float(v) for v in prow), float(g0), float(g1))
+                         for prow, g0, g1 in zip(*arrays, strict=True))
+            mats = (arrays, rows)
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[dt_ns] = mats
@@ -207,17 +221,21 @@ class LTIBlock:
         Phi, G0, G1 = self.matrices(dt_ns)
         return Phi, G0, G1, self.ss.C, self.ss.D[:, 0]
 
-    def step(self, t_ns: int, u: float) -> np.ndarray:
+    def step(self, t_ns: int, u: float) -> tuple[float, ...]:
+        """The input is ``u`` at ``t_ns``: advance the state to it; the outputs there."""
         dt_ns = int(t_ns) - self.t_ns
         if dt_ns < 0:
             raise ValueError(f"{self.name}: time went backwards ({self.t_ns} -> {t_ns} ns)")
+        u = float(u)
         if dt_ns > 0:
-            Phi, G0, G1 = self.matrices(dt_ns)
-            self.x = Phi @ self.x + G0 * self.u + G1 * u
+            x, u0 = self.x, self.u
+            # x+ = Phi x + G0 u0 + G1 u1, row by row on floats
+            self.x = [sum(map(mul, prow, x)) + g0 * u0 + g1 * u for prow, g0, g1 in self._matrices(dt_ns)[1]]
         self.t_ns = int(t_ns)
-        self.u = float(u)
+        self.u = u
         return self.output()
 
-    def output(self) -> np.ndarray:
+    def output(self) -> tuple[float, ...]:
         """Outputs at the current time, ``C x + D u``."""
-        return self.ss.C @ self.x + self.ss.D[:, 0] * self.u
+        x, u = self.x, self.u
+        return tuple([sum(map(mul, crow, x)) + d * u for crow, d in self._out_rows])
