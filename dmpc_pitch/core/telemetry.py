@@ -152,12 +152,15 @@ class RateMeter:
         from collections import deque
 
         self._stamps = deque(maxlen=window + 1)
+        self._source = False           # source_rate_hz of these stamps once asked (False: not yet)
 
     def reset(self) -> None:
         self._stamps.clear()
+        self._source = False
 
     def add(self, stamp_ns: int) -> None:
         self._stamps.append(int(stamp_ns))
+        self._source = False
 
     def rate_hz(self) -> float | None:
         st = self._stamps
@@ -167,6 +170,11 @@ class RateMeter:
         return (len(st) - 1) * 1e9 / span if span > 0 else None
 
     def source_rate_hz(self) -> float | None:
+        if self._source is False:       # the supervisor asks several times per sample
+            self._source = self._source_rate_hz()
+        return self._source
+
+    def _source_rate_hz(self) -> float | None:
         st = list(self._stamps)
         if len(st) < 4:
             return None
