@@ -319,6 +319,15 @@ def test_review_counts_what_the_controller_would_do():
 # --------------------------------------------------------------------------------------
 # sqlite3 storage
 # --------------------------------------------------------------------------------------
+def _in_log_time_order(reader):
+    """``(channel, message)`` in log-time order, ties in file order: what the mcap reader's
+    ``iter_messages(log_time_order=True)`` gives, by one sort instead of its heap (which
+    costs about 1.5 s of CPU per pass over the sample recording)."""
+    msgs = [(ch, m) for _s, ch, m in reader.iter_messages(log_time_order=False)]
+    msgs.sort(key=lambda cm: cm[1].log_time)
+    return msgs
+
+
 def _copies(src: Path, sqlite_dir: Path, mcap: Path):
     """The messages of ``src`` as a sqlite3 rosbag2 directory and as an MCAP file holding what
     sqlite3 storage keeps (one time per message: publish time = receive time, no sequence
@@ -333,7 +342,7 @@ def _copies(src: Path, sqlite_dir: Path, mcap: Path):
         conns = {c.id: (w.add_connection(c.topic, summ.schemas[c.schema_id].name, typestore=TS),
                         bw.add_topic(c.topic, summ.schemas[c.schema_id].name))
                  for c in summ.channels.values()}
-        for _s, ch, m in rd.iter_messages(log_time_order=True):
+        for ch, m in _in_log_time_order(rd):
             w.write(conns[ch.id][0], m.log_time, m.data)
             bw.write(conns[ch.id][1], m.log_time, m.data, m.log_time, 0)
     w.close()
@@ -390,7 +399,7 @@ def test_a_cut_imu_message_is_skipped_and_counted_never_read_into_the_next(tmp_p
         for key, value in read_log(SAMPLE, {}).custom_data.items():     # a sim-time recording still
             bw.set_custom_data(key, json.dumps(value))
         k = 0
-        for _s, ch, m in rd.iter_messages(log_time_order=True):
+        for ch, m in _in_log_time_order(rd):
             data = m.data
             if ch.topic == "/imu":
                 k += 1
