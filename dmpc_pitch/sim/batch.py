@@ -21,9 +21,10 @@ How one tick is computed (same numbers as the scalar loop, to rounding):
   with an actuator per run the same lifted matrices are built per run (each with its own
   delay staircase in a common ring of R past commands) and applied by one
   ``einsum('ijb,jb->ib')``;
-- body (per run): its rate part is stepped at every physics step with its own FOH
-  matrices, one elementwise product-sum ``einsum('ijb,jb->ib')`` per step; its pitch
-  integrator, which feeds nothing back, is summed over the tick's steps at once;
+- body (per run): its rate part's FOH steps over the tick (its own matrices) are composed
+  too: its state at t_{k+1}, its rates at the P steps and its pitch increment are linear in
+  its state at t_k and the P+1 deflections, one ``einsum('ijb,jb->ib')`` per tick (the
+  pitch integrator feeds nothing back);
 - sensor (shared): its FOH steps over the tick, driven by the P+1 body rates, composed
   into one matrix product (two: state and rates), which also gives the measured rate
   and pitch at t_{k+1}.
@@ -154,6 +155,34 @@ def _body_matrices(rockets: Sequence[RocketParams], dt_ns: int):
         Wb[nq, -1, b] += D[0]
         W2[:, b] = np.concatenate([[g0[nq]], P[nq, :nq], [0.0, g1[nq]]])
     return Wb, W2
+
+
+def _lift_body(Wb: np.ndarray, W2: np.ndarray, P: int) -> np.ndarray:
+    """The body's P physics steps of a tick as one map, per run (runs in the last axis).
+
+    From V = [x_q(0); delta(0), ..., delta(P)] (the rate part's state at t_k, the
+    deflections at t_k + j dt) to [x_q(P); Q(1), ..., Q(P); Theta(P) - Theta(0)]: the
+    step recursion of ``_body_matrices`` (window [delta(j-1), x_q(j-1), Q(j-1), delta(j)],
+    Q(j-1) of weight 0) applied to each unit vector of V. Shape (nq+P+1, nq+P+1, B).
+    """
+    nq, B = Wb.shape[0] - 1, Wb.shape[2]
+    nv = nq + P + 1
+    K = np.zeros((nv, nv, B))
+    for i in range(nv):
+        e = np.zeros(nv)
+        e[i] = 1.0
+        x, d = np.repeat(e[:nq, None], B, axis=1), e[nq:]
+        q_prev = np.zeros(B)
+        dtheta = np.zeros(B)
+        for j in range(1, P + 1):
+            w = np.vstack([np.full(B, d[j - 1]), x, q_prev, np.full(B, d[j])])
+            xq = np.einsum("ijb,jb->ib", Wb, w)
+            dtheta += np.einsum("ib,ib->b", W2, w)
+            x, q_prev = xq[:nq], xq[nq]
+            K[nq + j - 1, i] = q_prev
+        K[:nq, i] = x
+        K[-1, i] = dtheta
+    return K
 
 
 def _delay_offsets(per_tick: int, dt_ns: int, Ts_ns: int, delay_ns: int) -> list[int]:
@@ -363,13 +392,10 @@ def simulate_plants(scenario: Scenario, rockets: Sequence[RocketParams],
 
     # ---- state at t = 0: every block at rest, as after simulate's resets ------------
     q = np.zeros((na + R, B))          # [actuator state; ring of past commands]
-    st = nq + 2                        # per physics step j: [deflection(j); x_q(j); Q(j)]
-    T = np.zeros((P + 1, st, B))
-    Tflat = T.reshape((P + 1) * st, B)
-    # the P windows [delta(j-1), x_q(j-1), Q(j-1), delta(j)], j = 1..P, as one strided view
-    win = np.lib.stride_tricks.as_strided(Tflat, shape=(P, st + 1, B),
-                                          strides=(st * Tflat.strides[0], *Tflat.strides))
-    rates = T[:, -1]                   # body rates Q_0..Q_P (a strided view)
+    K_body = _lift_body(Wb, W2, P)
+    V = np.zeros((nq + P + 1, B))      # [body x_q(t_k); deflections at t_k + j dt, j = 0..P]
+    body_out = np.empty((nq + P + 1, B))   # [x_q(t_k+1); Q(1..P); pitch increment]
+    rates = np.zeros((P + 1, B))       # body rates Q_0..Q_P over the tick
     xs = np.zeros((ns, B))             # sensor state
     rate, pitch, defl = np.zeros(B), np.zeros(B), np.zeros(B)
     rate_m, pitch_m = np.zeros(B), np.zeros(B)
@@ -409,20 +435,21 @@ def simulate_plants(scenario: Scenario, rockets: Sequence[RocketParams],
         # 5: physics from t_k to t_{k+1}: actuator, body step by step, sensor
         D_lift, X_lift = A_lift[slot]
         if act_shared:
-            np.matmul(D_lift, q, out=T[:, 0])               # deflections at t_k + j dt
+            np.matmul(D_lift, q, out=V[nq:])                 # deflections at t_k + j dt
             q[:na] = X_lift @ q
         else:
-            np.einsum("ijb,jb->ib", D_lift, q, out=T[:, 0])
+            np.einsum("ijb,jb->ib", D_lift, q, out=V[nq:])
             q[:na] = np.einsum("ijb,jb->ib", X_lift, q)
-        for j in range(1, P + 1):                            # body, FOH in the deflection
-            np.einsum("ijb,jb->ib", Wb, win[j - 1], out=T[j, 1:])
-        pitch = pitch + np.einsum("ib,jib->b", W2, win)    # pitch integrator over the tick
-        defl = T[P, 0].copy()
-        rate = T[P, -1].copy()
+        np.einsum("ijb,jb->ib", K_body, V, out=body_out)    # body over the tick, FOH in the deflection
+        V[:nq] = body_out[:nq]
+        rates[1:] = body_out[nq:nq + P]
+        pitch = pitch + body_out[-1]                         # pitch integrator over the tick
+        defl = V[-1].copy()
+        rate = body_out[nq + P - 1].copy()
         ys = S_x @ xs
         ys += S_r @ rates                                   # sensor over the tick
         xs, rate_m, pitch_m = ys[:ns], ys[ns], ys[ns + 1]
-        T[0, 1:] = T[P, 1:]
+        rates[0] = rate
         prog(k + 1)
 
     t_s = np.arange(n) * Ts_ns * 1e-9
