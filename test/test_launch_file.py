@@ -43,7 +43,9 @@ class FakeNode:
         return self.name is not None and UNSPECIFIED_NS not in self.final_name()
 
     def ros_args(self, tmp: Path) -> list[str]:
-        args = ["--ros-args", "-r", f"__node:={self.name}"]
+        args = ["--ros-args"]
+        if self.name is not None:
+            args += ["-r", f"__node:={self.name}"]
         if self.namespace is not None:
             args += ["-r", f"__ns:={self.namespace}"]
         for i, p in enumerate(self.parameters):
@@ -63,7 +65,7 @@ class Config:
 
 def _launch(monkeypatch, tmp_path, **arguments) -> list[FakeNode]:
     """Run the launch file's node function with stub launch modules and these arguments."""
-    defaults = dict(controller="dmpc", sim_time="true", duration="50.0", extra_config="")
+    defaults = dict(controller="dmpc", sim_time="true", duration="50.0", extra_config="", sim_process="false")
     values = {**defaults, **arguments}
 
     class LaunchConfiguration:
@@ -112,6 +114,32 @@ def test_every_launch_argument_reaches_its_node(monkeypatch, tmp_path, controlle
     plant = ParamSources.from_ros_args(by_name["plant"].ros_args(tmp_path)).resolve("/plant").plain()
     assert plant["duration_s"] == 10.0
     assert plant["CLalpha_factor"] == 0.6 and plant["CLdelta_factor"] == 1.4
+
+
+def test_sim_process_runs_the_simulator_side_in_one_process(monkeypatch, tmp_path):
+    """sim_process:=true: one unnamed simulator process; each of its nodes gets its own
+    parameters, the duration reaches the plant, use_sim_time every node."""
+    from dmpc_pitch.config.kinds import COMPOSED, loop_nodes
+
+    nodes = _launch(monkeypatch, tmp_path, sim_process="true", sim_time="false", duration="10.0",
+                    extra_config="corner_a0.6_d1.4.yaml")
+    composed = COMPOSED["simulator"].nodes
+    sims = [n for n in nodes if n.executable == "simulator"]
+    assert len(sims) == 1 and sims[0].name is None            # no __node remap: three nodes
+    assert sorted(n.executable for n in nodes if n.executable != "simulator") == \
+        sorted(e for e in loop_nodes("dmpc") if e not in composed)
+    args = sims[0].ros_args(tmp_path)
+    assert not any(a.startswith("__node:=") for a in args)
+    src = ParamSources.from_ros_args(args)
+    for name in composed:
+        resolved = src.resolve("/" + name)
+        assert not resolved.shadowed, (name, resolved.shadowed)
+        assert resolved.plain()["use_sim_time"] is False, name
+        node_config(src, name, "/" + name)                # each node's own start-up check passes
+    plant = src.resolve("/plant").plain()
+    assert plant["duration_s"] == 10.0
+    assert plant["CLalpha_factor"] == 0.6 and plant["CLdelta_factor"] == 1.4
+    assert "duration_s" not in src.resolve("/actuator").plain()
 
 
 def test_without_a_namespace_the_duration_would_be_lost(monkeypatch, tmp_path):
