@@ -83,7 +83,7 @@ def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
     recorder's start record), analysed like the intact prefix it holds: no missed ticks,
     commands at their sample times (equal to the offline loop), the re-run pairs every
     sample it has."""
-    from dmpc_pitch.analysis.log import LogError
+    from dmpc_pitch.analysis.log import LogError, read_log
     from dmpc_pitch.analysis.rerun import recorded_controller, rerun
     from dmpc_pitch.bag.repair import finish
 
@@ -103,9 +103,15 @@ def assert_a_cut_recording_repairs_to_its_prefix(path, tmp_path, intact, off):
         with pytest.raises(LogError, match="give --controller"):
             rerun(fixed)
     numbers, _ = rerun(fixed, controller="compensator")
-    # the cut may fall after the last samples and before their commands: in lockstep the
-    # physics runs up to Td (1.5 ticks) ahead, so at most the last two have none in the file
-    assert 0 <= numbers["samples"] - numbers["paired"] <= 2, numbers
+    # the cut may fall after samples and before their commands: the file is in the order
+    # the recorder received them, and a command the middleware delivered late (a repaired
+    # loss holds back the writer's later samples; seen once: 62 ticks) lies further on in
+    # the file than its sample. The re-run pairs exactly the samples whose tick's command
+    # the repaired file holds.
+    stamps = read_log(fixed, topics={"/imu": ()}).series["/imu"].fields["stamp_ns"]
+    ticks_imu = np.rint(stamps / 1e7).astype(int)
+    assert numbers["samples"] == ticks_imu.size
+    assert numbers["paired"] == np.intersect1d(ticks_imu, k).size, numbers
     assert numbers["paired"] > 50 and numbers["diff_max_abs_rad"] < 1e-12
 
 
