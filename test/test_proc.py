@@ -27,3 +27,14 @@ def test_a_process_that_is_gone_reads_as_nothing():
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()                                    # reaped: its /proc entry is gone
     assert cpu_s(p.pid) is None and threads(p.pid) == {}
+
+
+def test_the_graph_bench_counts_a_process_that_ended_before_the_window_did():
+    """The graph bench's CPU window: a node process stopped first (gone from the samples
+    nearest the window's end) is still counted, from its own last sample."""
+    from dmpc_pitch.bench.graph_bench import _Sampler
+
+    s = _Sampler()
+    s.samples = [(0, {"plant": 0.0, "controller": 0.0}), (1_000_000_000, {"plant": 0.5, "controller": 0.2}),
+                 (2_000_000_000, {"plant": 1.0})]
+    assert s.cpu_between(0, 2_000_000_000) == {"plant": (1.0, 2.0), "controller": (0.2, 1.0)}

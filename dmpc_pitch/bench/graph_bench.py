@@ -120,14 +120,17 @@ class _Sampler(threading.Thread):
             self.samples.append((now, cpu))
             self.stop.wait(0.2)
 
-    def cpu_between(self, t0_ns: int, t1_ns: int) -> dict[str, float]:
-        """CPU seconds each node used between two monotonic times (nearest samples)."""
-        def at(t):
-            best = min(self.samples, key=lambda s: abs(s[0] - t))
-            return best
-        (a_t, a), (b_t, b) = at(t0_ns), at(t1_ns)
-        dt = (b_t - a_t) * 1e-9
-        return {n: (b[n] - a[n], dt) for n in b if n in a}
+    def cpu_between(self, t0_ns: int, t1_ns: int) -> dict[str, tuple[float, float]]:
+        """(CPU seconds, seconds) of each node process between two monotonic times, from its
+        own samples nearest to each (a process that ended just before ``t1_ns``, the first
+        one stopped, has no sample at the nearest time of all)."""
+        out = {}
+        for n in {n for _, cpu in self.samples for n in cpu}:
+            have = [(t, cpu[n]) for t, cpu in self.samples if n in cpu]
+            (a_t, a), (b_t, b) = (min(have, key=lambda s, t=t: abs(s[0] - t)) for t in (t0_ns, t1_ns))
+            if b_t > a_t:
+                out[n] = (b - a, (b_t - a_t) * 1e-9)
+        return out
 
 
 def run_graph(args_list: list[str], log_dir: Path, timeout_s: float) -> tuple[int, str, _Sampler]:
