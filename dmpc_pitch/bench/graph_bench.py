@@ -433,13 +433,14 @@ def add_suite_arguments(parser) -> None:
                         help="executors of the idle and loaded runs; the first also runs with "
                              "--rt-priority (default events,waitset)")
     parser.add_argument("--rt-priority", type=int, default=50, metavar="P",
-                        help="SCHED_RR priority of the loaded run with --rt-priority (default 50; 0: no "
-                             "such run)")
+                        help="SCHED_RR priority of the runs with it: the composed simulator side idle, "
+                             "and the loaded run (default 50; 0: no such runs)")
 
 
 def rt_variants(args) -> list[RtVariant]:
-    """Idle per executor; under ``--load`` per executor, then the first executor with
-    ``--rt-priority`` (skipped, with the OS's reason, where the OS refuses it)."""
+    """Idle per executor, the composed simulator side idle, and with ``--rt-priority``; under
+    ``--load`` per executor, then the first executor with ``--rt-priority`` (the priority runs
+    skipped, with the OS's reason, where the OS refuses it)."""
     from ..config.schema import EXECUTORS
     from ..timing.placement import Placement, PlacementError
 
@@ -449,16 +450,20 @@ def rt_variants(args) -> list[RtVariant]:
         raise RuntimeError(f"--executors {getattr(args, 'executors', '')!r}: expected some of "
                            f"{', '.join(EXECUTORS)}")
     load = int(getattr(args, "load", 4) or 0)
+    prio = int(getattr(args, "rt_priority", 50) or 0)
+    if prio:
+        try:
+            Placement(prio).check()
+        except PlacementError as exc:
+            print(f"  (no run with --rt-priority {prio}: {exc})", flush=True)
+            prio = 0
     out = [RtVariant(e) for e in executors] + [RtVariant(executors[0], sim_process=True)]
+    if prio:          # the simulator side as a test bench would run it: one process, real-time priority
+        out.append(RtVariant(executors[0], sim_process=True, rt_priority=prio))
     if load > 0:
         out += [RtVariant(e, load) for e in executors]
-        prio = int(getattr(args, "rt_priority", 50) or 0)
         if prio:
-            try:
-                Placement(prio).check()
-                out.append(RtVariant(executors[0], load, rt_priority=prio))
-            except PlacementError as exc:
-                print(f"  (no run with --rt-priority {prio}: {exc})", flush=True)
+            out.append(RtVariant(executors[0], load, rt_priority=prio))
     return out
 
 
