@@ -710,8 +710,17 @@ def test_float64_pitch_topic_live(tmp_path, procs):
             t = time.time_ns()
             peer.imu_pub.publish(imu_message({**fields, "sec": t // 10 ** 9, "nanosec": t % 10 ** 9}))
 
-        for _ in range(20):                                   # no pitch yet: stale
+        # no pitch yet: stale. The controller's Imu reader is best-effort: what is sent before
+        # it has matched this writer (our side sees the match first) is lost, so the stale
+        # samples go on until its report counts one (once it took 270 ms: 17 of 20 lost)
+        def stale_counted() -> int:
+            return int(peer.diagnostics[-1][2].get("rejected_pitch_stale", "0")) if peer.diagnostics else 0
+
+        sent = 0
+        while sent < 20 or not stale_counted():
+            assert sent < 6000, "the controller counted none of 60 s of Imu samples"
             imu_now()
+            sent += 1
             peer.spin_for(0.01)
         for _ in range(50):                                   # pitch then Imu, every 10 ms
             pitch_pub.publish(Float64(data=0.05))
