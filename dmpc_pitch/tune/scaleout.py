@@ -114,6 +114,9 @@ class DaskPool:
             finally:
                 if held.pending or results is None:
                     self.client.cancel(futures)
+                # released here, inside the held block: a Future's __del__ calls into
+                # distributed's IO loop (a Ctrl-C raised there is lost as "Exception ignored")
+                del futures
         if held.pending:
             raise KeyboardInterrupt
         return results
