@@ -498,7 +498,12 @@ def test_dropout_failsafe_and_recovery(tmp_path):
 # --------------------------------------------------------------------------------------
 def test_controller_sigkill_and_restart(tmp_path):
     """The controller dies mid-run; the rest keeps running; a new one takes over."""
-    loop = Loop(tmp_path, record=True)
+    # the new controller waits for the fin position this long before it starts from its own
+    # state (safety.takeover_wait_s, 0.5 s by default): beside busy processes its discovery of
+    # the actuator's writer once took longer ("no fin position ... within 0.5 s"), and what is
+    # tested here is the take-over from the fins, not how fast a new process discovers them
+    loop = Loop(tmp_path, record=True,
+                params={"controller": {**FAST["controller"], "safety.takeover_wait_s": 5.0}})
     others = (*GRAPH_NODES, "relay", "observer", "reference")
     try:
         run_step(loop, 1.0)
@@ -533,19 +538,28 @@ def test_controller_sigkill_and_restart(tmp_path):
     assert gaps[g] >= 1.0                                   # the commands stopped for the kill
     assert np.ptp(held) < 1e-4 and abs(held.mean() - cmd[g]) < 1e-3   # the actuator held it
     assert np.all(np.isfinite(cmd)) and np.all(np.abs(cmd) <= LIMIT)
-    # it took over from the fins (slewed, 0.005 rad a tick; a lost sample or two allowed),
-    # not from its own start (a jump to the fin limit when the position came too late)
-    assert abs(cmd[g + 1] - cmd[g]) <= 0.02
     assert abs(pitch[-1] - 0.1) < max(0.01, 0.3 * err0)     # the new controller closes the loop
+    # it took over from the fins (slewed, 0.005 rad a tick; a lost fin sample or two allowed),
+    # not from its own start (a jump to the fin limit when the position came too late). The
+    # new controller's first commands go out before a reader has matched its new writer (a
+    # new process: discovery; beside busy processes the observer once missed six): the
+    # recording's sequence numbers say how many it had sent by the first one kept
     if recorder_alive:                                      # the MCAP recording shows the gap
         from dmpc_pitch.analysis.log import read_log
 
         rec = read_log(sorted(loop.bag_dir.glob("*.mcap"))[-1], topics={"/fin/command": ()})
-        t_rec = rec.get("/fin/command").log_time_ns * 1e-9
-        print(f"recording: /fin/command gap {np.diff(t_rec).max():.2f} s")
+        series = rec.get("/fin/command")
+        t_rec = series.log_time_ns * 1e-9
+        k = int(np.argmax(np.diff(t_rec)))
+        sent = int(series.sequence[k + 1])                  # the new writer's count, from 1
+        first = float(series.fields["data"][k + 1])
+        print(f"recording: /fin/command gap {np.diff(t_rec).max():.2f} s; the new controller's first "
+              f"command kept is number {sent} of what it sent: {first:.5f} rad")
         assert np.diff(t_rec).max() >= 1.0
+        assert 1 <= sent and abs(first - cmd[g]) <= 0.005 * sent + 0.015
     else:
         print("recorder died during the run (not part of this test): " + loop.procs.log("recorder")[-300:])
+        assert abs(cmd[g + 1] - cmd[g]) <= 0.02
 
 
 # --------------------------------------------------------------------------------------
