@@ -22,6 +22,7 @@ each node's command line and resolves it as rcl does.
 import os
 import tempfile
 
+import yaml
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
@@ -51,7 +52,7 @@ def _nodes(context):
         folder = tempfile.mkdtemp(prefix="dmpc_pitch_launch_")
         own = os.path.join(folder, "plant_duration.yaml")
         with open(own, "w", encoding="utf-8") as f:
-            f.write(f"/plant:\n  ros__parameters:\n    duration_s: {duration!r}\n")
+            yaml.safe_dump({"/plant": {"ros__parameters": {"duration_s": duration}}}, f)
         # no name: one process, three nodes (module doc)
         plant = Node(package="dmpc_pitch", executable="simulator", namespace="/", output="screen",
                      parameters=[*common, own])

@@ -10,8 +10,8 @@ Discretizations come from scipy (``scipy.linalg.expm`` of the augmented matrix, 
 construction as ``scipy.signal.cont2discrete``) and are cached per step length in
 integer nanoseconds, so a fixed-rate loop computes them once. A step itself is done on
 Python floats, not numpy arrays: the blocks have two to four states, where each numpy
-call costs more than the arithmetic (about 5x the time per step of the offline loop and of
-the simulator nodes).
+call costs more than the arithmetic (with numpy arrays the offline loop of the default
+scenario took twice the CPU).
 
 The single-input conversions ``tf2ss``, ``ss2tf`` and ``cont2discrete`` are
 scipy.signal's own formulas (scipy 1.17, ``signal._lti_conversion``), written out here
@@ -183,6 +183,9 @@ class LTIBlock:
         self.hold = hold
         self.name = name
         self._cache: dict[int, tuple] = {}
+        # y = C x + D u as rows of Python floats (see the module docstring)
+        self._out_rows = tuple((tuple(float(c) for c in crow), float(d))
+                               for crow, d in zip(ss.C, ss.D[:, 0], strict=True))
         self.reset()
 
     def reset(self, t_ns: int = 0, u0: float = 0.0, steady: bool = False) -> None:
@@ -194,9 +197,6 @@ class LTIBlock:
             self.x = [0.0] * n
         self.t_ns = int(t_ns)
         self.u = float(u0)
-        # y = C x + D u as rows of Python floats (see the module docstring)
-        self._out_rows = tuple((tuple(float(c) for c in crow), float(d))
-                               for crow, d in zip(self.ss.C, self.ss.D[:, 0], strict=True))
 
     def matrices(self, dt_ns: int):
         """(Phi, G0, G1) of a step of ``dt_ns`` as numpy arrays (G0, G1 as vectors)."""
