@@ -38,3 +38,13 @@ def test_the_graph_bench_counts_a_process_that_ended_before_the_window_did():
     s.samples = [(0, {"plant": 0.0, "controller": 0.0}), (1_000_000_000, {"plant": 0.5, "controller": 0.2}),
                  (2_000_000_000, {"plant": 1.0})]
     assert s.cpu_between(0, 2_000_000_000) == {"plant": (1.0, 2.0), "controller": (0.2, 1.0)}
+
+
+def test_steal_time_is_a_count_that_does_not_fall():
+    """timing.proc.steal_s: the machine's steal time (what the graph bench prints beside the
+    missed periods), read twice: a number of seconds, the second not below the first."""
+    from dmpc_pitch.timing.proc import steal_s
+
+    a = steal_s()
+    b = steal_s()
+    assert a is not None and b is not None and 0.0 <= a <= b

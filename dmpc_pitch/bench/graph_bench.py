@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..launcher import started_pids
-from ..timing.proc import cpu_s
+from ..timing.proc import cpu_s, steal_s
 
 AIMS = dict(sim_speed=2.0, latency_p99_ms=2.0, published_p99_ms=1.0, missed=0, cpu_pct=4.0)
 
@@ -105,12 +105,14 @@ def print_decode(d: dict) -> None:
 # the graph through the launcher, with /proc CPU sampling
 # --------------------------------------------------------------------------------------
 class _Sampler(threading.Thread):
-    """CPU time of each node process every 0.2 s: (monotonic_ns, {node: cpu_s})."""
+    """CPU time of each node process every 0.2 s: (monotonic_ns, {node: cpu_s}); and the
+    machine's steal time (``timing.proc.steal_s``): (monotonic_ns, s)."""
 
     def __init__(self):
         super().__init__(daemon=True)
         self.pids: dict[str, int] = {}
         self.samples: list[tuple[int, dict]] = []
+        self.steal: list[tuple[int, float]] = []
         self.stop = threading.Event()
 
     def run(self):
@@ -118,7 +120,16 @@ class _Sampler(threading.Thread):
             now = time.monotonic_ns()
             cpu = {n: c for n, pid in list(self.pids.items()) if (c := cpu_s(pid)) is not None}
             self.samples.append((now, cpu))
+            if (s := steal_s()) is not None:
+                self.steal.append((now, s))
             self.stop.wait(0.2)
+
+    def steal_between(self, t0_ns: int, t1_ns: int) -> float:
+        """Steal time [s] between the samples nearest to two monotonic times (nan: none)."""
+        if not self.steal:
+            return math.nan
+        a, b = (min(self.steal, key=lambda s, t=t: abs(s[0] - t))[1] for t in (t0_ns, t1_ns))
+        return b - a
 
     def cpu_between(self, t0_ns: int, t1_ns: int) -> dict[str, tuple[float, float]]:
         """(CPU seconds, seconds) of each node process between two monotonic times, from its
@@ -264,6 +275,7 @@ def real_time(v: RtVariant, duration_s: float, work: Path, controller: str = "dm
     res = dict(variant=v.label(), executor=v.executor, load=v.load, rt_priority=v.rt_priority, cpus=v.cpus,
                controller=controller, window_s=(end - cut) * 1e-9, load_avg_1min=load_avg, nodes={})
     cpu = sampler.cpu_between(cut, end)
+    res["steal_ms"] = 1e3 * sampler.steal_between(cut, end)
     for n, s in nodes.items():
         summ = s.summary(since_ns=cut)
         c, dt = cpu.get(n, (math.nan, math.nan))
@@ -335,7 +347,7 @@ def print_sim(rows, offline: dict):
 
 def print_rt(res: dict):
     print(f"  real time, {res['controller']}, {res['variant']}, steady window {res['window_s']:.1f} s, "
-          f"load average {res['load_avg_1min']:.2f}:")
+          f"load average {res['load_avg_1min']:.2f}, steal {res.get('steal_ms', math.nan):.0f} ms:")
     for n, d in sorted(res["nodes"].items()):
         parts = []
         for k, p in d["periods"].items():
@@ -367,16 +379,19 @@ def summary_row(res: dict) -> dict:
     ctl = "controller" if res["controller"] == "dmpc" else res["controller"]
     pub, act = _sample(res, ctl, "sample_to_command"), _sample(res, "actuator", "command_latency")
     missed = {n: sum(p["missed"] for p in d["periods"].values()) for n, d in res["nodes"].items()}
+    skipped = {n: int(d["counters"].get("late_steps", 0)) for n, d in res["nodes"].items()
+               if "physics_timer" in d["periods"]}
     ld = res.get("loop_delay", {})
     rec = res.get("recording", {})
     return dict(variant=res["variant"], load_avg=res["load_avg_1min"],
                 pub=(pub.get("p50_ms", math.nan), pub.get("p99_ms", math.nan), pub.get("max_ms", math.nan)),
                 act=(act.get("p50_ms", math.nan), act.get("p99_ms", math.nan), act.get("max_ms", math.nan)),
                 over_td=ld.get("over_td", 0), n_delay=ld.get("n", 0),
-                missed=missed, cpu={**{n: d["cpu_pct"] for n, d in res["nodes"].items()
-                                       if not math.isnan(d["cpu_pct"])},
-                                    **{n: c for n, c in res.get("process_cpu_pct", {}).items()
-                                       if n not in res["nodes"]}},
+                missed=missed, skipped=skipped, steal_ms=res.get("steal_ms", math.nan),
+                cpu={**{n: d["cpu_pct"] for n, d in res["nodes"].items()
+                        if not math.isnan(d["cpu_pct"])},
+                     **{n: c for n, c in res.get("process_cpu_pct", {}).items()
+                        if n not in res["nodes"]}},
                 lost=sum(r["gaps"] for r in rec.values()) if rec else None,
                 lost_by_topic={t: r["gaps"] for t, r in rec.items() if r["gaps"]},
                 trips=res.get("supervisor", {}).get("watchdog_trips", 0),
@@ -399,7 +414,10 @@ def print_comparison(results: list[dict]) -> None:
         print(f"      sample -> command published {'/'.join(f'{x:.2f}' for x in r['pub'])}, "
               f"at the actuator {'/'.join(f'{x:.2f}' for x in r['act'])}; loop delay = Td for "
               f"{share:.3f} % of {r['n_delay']} samples ({r['over_td']} later)")
-        print(f"      missed periods: {missed}; CPU % of a core: {cpu}")
+        skipped = ", ".join(f"{n} {m}" for n, m in sorted(r["skipped"].items()))
+        print(f"      missed periods (a call >= half a period late): {missed}; physics periods "
+              f"skipped (no step at that grid time, whole run): {skipped}; steal {r['steal_ms']:.0f} ms")
+        print(f"      CPU % of a core: {cpu}")
         print(f"      messages lost (recording, all topics): {lost}; controller: watchdog trips "
               f"{r['trips']}, Imu samples missed {r['held']}")
         if res["load"] == 0:

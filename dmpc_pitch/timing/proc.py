@@ -42,6 +42,17 @@ def cpu_s(pid: int) -> float | None:
         return None
 
 
+def steal_s() -> float | None:
+    """Time the hypervisor ran something else while this machine's CPUs wanted to run,
+    summed over the CPUs [s] (``steal`` of /proc/stat's ``cpu`` line; 0 on bare metal)."""
+    try:
+        with open("/proc/stat") as f:
+            line = f.readline().split()
+        return int(line[8]) / CLK_TCK if line[0] == "cpu" else None
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def threads(pid: int) -> dict[int, ThreadStat]:
     """Each thread of process ``pid``, by thread id."""
     try:
