@@ -305,7 +305,8 @@ def offline(controller: str, duration_s: float, config: list[str] | None = None,
 
 def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str] | None = None,
              params: dict[str, dict] | None = None, remaps: list[str] = (),
-             imu_topic: str = "/imu", timeout: float = 120.0, sim_process: bool = True) -> LoopData:
+             imu_topic: str = "/imu", timeout: float = 120.0, sim_process: bool = True,
+             graph: dict | None = None) -> LoopData:
     """Start the five nodes in sim-time, run ``duration_s``, return the observed ticks.
 
     ``sim_process`` (default): the actuator, sensor and plant nodes in one process (the
@@ -320,6 +321,9 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
     may keep only a prefix of that stream (reliable delivery is in order), so
     ``pitch_rad`` holds the ticks it has, and the plant's own count of published states
     is ``n_steps``.
+
+    ``graph`` (a dict): filled with ``clock_readers``, the nodes that read /clock, taken once
+    the graph shows the simulator side's inputs and the controller's and reference's clock.
     """
     import json
 
@@ -365,6 +369,15 @@ def run_loop(procs: Procs, controller: str, duration_s: float, config: list[str]
             for r in remaps:
                 args += ["-r", r]
             procs.start(name, name, *args)
+        if graph is not None:
+            def readers(topic: str) -> set[str]:
+                return {i.node_name for i in obs.node.get_subscriptions_info_by_topic(topic)}
+
+            wait_for(lambda: ("actuator" in readers("/fin/command")
+                              and "sensor" in readers("/pitch_rate/true")
+                              and "plant" in readers("/fin/deflection")
+                              and {exe, "reference"} <= readers("/clock")), 60.0, "the loop's readers")
+            graph["clock_readers"] = readers("/clock")
         t0 = time.monotonic()
         rc = procs.wait_exit(plant, timeout)
         wall = time.monotonic() - t0

@@ -56,9 +56,12 @@ def assert_equal_to_offline(data, ref, steps_per_tick: int = 4):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_step_through_the_graph_reaches_the_reference_and_equals_offline(procs, case):  # noqa: F811
     controller, duration, params = CASES[case]
-    data = run_loop(procs, controller, duration, params=params)
+    graph = {}
+    data = run_loop(procs, controller, duration, params=params, graph=graph)
     ref = offline(controller, duration, params=params)
     assert_equal_to_offline(data, ref)
+    # the simulator side keeps its own sim clock (nodes.base.keep_own_clock): no /clock reader
+    assert not graph["clock_readers"] & {"plant", "actuator", "sensor"}, graph
     assert abs(data.pitch_meas_rad[-1] - 0.1) < 0.002             # within 2 % of the step
     assert np.all(np.abs(data.command_rad) <= 0.05)
 

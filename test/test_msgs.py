@@ -83,3 +83,35 @@ def test_the_sensors_packed_bytes_are_the_message(t_ns, rate, pitch, frame, var)
     assert list(got.orientation_covariance) == list(want.orientation_covariance)
     assert (got.linear_acceleration.x, got.linear_acceleration.y, got.linear_acceleration.z) == (0, 0, 0)
     assert len(data) == len(serialize_message(want))
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=floats, t_ns=st.integers(0, (2**31 - 1) * 10**9 + 999_999_999))
+def test_float64_and_clock_bytes_are_rclpys(x, t_ns):
+    """core.scalar_cdr: what the loop's nodes publish serialized is rclpy's serialization, and
+    the nodes' reading of it gives the value back, bit for bit, in either byte order."""
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    from dmpc_pitch.core.scalar_cdr import clock_cdr, float64_cdr
+    from dmpc_pitch.nodes.msgs import float64_value
+
+    data = float64_cdr(x)
+    assert data == serialize_message(Float64(data=x))
+    assert struct.pack("<d", float64_value(data)) == struct.pack("<d", x)
+    big = b"\x00\x00\x00\x00" + struct.pack(">d", x)
+    assert struct.pack("<d", float64_value(big)) == struct.pack("<d", x)
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = divmod(t_ns, 1_000_000_000)
+    assert clock_cdr(t_ns) == serialize_message(c)
+
+
+def test_float64_bytes_nobody_can_read_are_nan():
+    """Not plain CDR, or short: rclpy's deserializer decides; what it cannot read either is
+    NaN, which every reader of the loop refuses (never an exception in a callback)."""
+    from dmpc_pitch.core.scalar_cdr import float64_from_cdr
+    from dmpc_pitch.nodes.msgs import float64_value
+
+    for bad in (b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00\x01\x02", b"\x07\x07\x00\x00" + bytes(8)):
+        assert float64_from_cdr(bad) is None
+        assert math.isnan(float64_value(bad))

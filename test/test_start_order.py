@@ -225,4 +225,7 @@ def test_source_rule_names_a_second_publisher_once_and_takes_a_hand_over():
     (_, unnamed), = r.update([("g1", "/controller"), ("g3", "/_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_")])
     (_, at_once), = SourceRule("/imu").update(["/a", "/b"])
     assert "does not name yet" in unnamed
+    assert r.unnamed                                   # the node asks the graph again (check_sources)
+    r.update([("g1", "/controller"), ("g3", "/intruder")])
+    assert not r.unnamed
     assert all(SECOND_SOURCE_LINE.search(t) for t in (text, unnamed, at_once))

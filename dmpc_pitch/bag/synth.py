@@ -18,21 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import imu_cdr
+from ..core import imu_cdr, scalar_cdr
 from ..core.telemetry import rep103_imu
 from .writer import BagWriter
 
 ENCAP = imu_cdr.LITTLE_ENDIAN         # CDR little endian
-_F64 = struct.Struct("<4sd")
-_TIME = struct.Struct("<4siI")
-
-
-def cdr_float64(x: float) -> bytes:
-    return _F64.pack(ENCAP, x)
-
-
-def cdr_clock(t_ns: int) -> bytes:
-    return _TIME.pack(ENCAP, t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+cdr_float64 = scalar_cdr.float64_cdr
+cdr_clock = scalar_cdr.clock_cdr
 
 
 class ImuEncoder:

@@ -29,9 +29,11 @@ from std_msgs.msg import Float64
 
 from ..core.actuator import Actuator
 from ..core.params import ActuatorParams
+from ..core.scalar_cdr import float64_cdr
 from ..timing.lockstep import ActuatorGate
 from ..timing.realtime import CommandAttribution
 from .base import GraphNode, run
+from .msgs import float64_value
 
 
 class ActuatorNode(GraphNode):
@@ -42,15 +44,15 @@ class ActuatorNode(GraphNode):
         delay_ns = int(round(p.delay_s * 1e9))
         self.Ts_ns, self.dt_ns = self.timing.Ts_ns, self.timing.dt_ns
         self.pub = self.loop_publisher(Float64, "deflection")
-        self.msg = Float64()
         if self.sim or self.runtime.executor == "events":
-            self.sub = self.loop_subscription(Float64, "command", self.on_command)
+            self.sub = self.float64_subscription("command", self.on_command)
         else:
-            self.sub = self.loop_subscription(Float64, "command", self.on_command_info)
+            self.sub = self.loop_subscription(Float64, "command", self.on_command_info, raw=True)
         self.get_logger().info(f"actuator: Td = {p.delay_s * 1e3:g} ms, limit = {p.limit_rad:g} rad, "
                                f"{self.timing.physics_rate_hz:g} Hz, "
                                f"{'sim-time' if self.sim else 'real time'}")
         if self.sim:
+            self.keep_own_clock()
             self.gate = ActuatorGate(self.Ts_ns, self.dt_ns, delay_ns)
             self.publish_allowed()
         else:
@@ -60,9 +62,11 @@ class ActuatorNode(GraphNode):
 
     # -- sim-time ------------------------------------------------------------------------
     def publish_allowed(self) -> None:
+        t = None
         for t in self.gate.due():
-            self.msg.data = self.act.step(t)
-            self.pub.publish(self.msg)
+            self.pub.publish(float64_cdr(self.act.step(t)))
+        if t is not None:
+            self.set_clock_ns(t)
 
     # -- real time -----------------------------------------------------------------------
     def on_timer(self) -> None:
@@ -74,27 +78,26 @@ class ActuatorNode(GraphNode):
             self.started = True
             self.act.reset(t)
             self.attribution.start(t)
-            self.check_sources()       # its source: the publisher it started on
+            self.check_sources(force=True)       # its source: the publisher it started on
         target = t + self.dt_ns
         if target <= self.act.t_ns:
             return
         if target - self.act.t_ns > self.dt_ns:
             self.stats.count("late_steps", (target - self.act.t_ns) // self.dt_ns - 1)
-        self.msg.data = self.act.step(target)
-        self.pub.publish(self.msg)
+        self.pub.publish(float64_cdr(self.act.step(target)))
 
     # -- both ----------------------------------------------------------------------------
-    def on_command_info(self, msg: Float64, info: dict) -> None:
-        self.on_command(msg, info.get("source_timestamp"))
+    def on_command_info(self, data: bytes, info: dict) -> None:
+        self.on_command(float64_value(data), info.get("source_timestamp"))
 
-    def on_command(self, msg: Float64, published_ns: int | None = None) -> None:
+    def on_command(self, command_rad: float, published_ns: int | None = None) -> None:
         if self.sim:
-            self.act.command(self.gate.command_time(), msg.data)
+            self.act.command(self.gate.command_time(), command_rad)
             self.publish_allowed()
             return
         arrival = self.now_ns()
         t_k = self.attribution.tick_of(published_ns if published_ns else arrival)
-        self.act.command(t_k, msg.data)
+        self.act.command(t_k, command_rad)
         self.stats.sample("command_latency").record(arrival - t_k)
         if published_ns:
             self.stats.sample("transport").record(arrival - published_ns)

@@ -22,6 +22,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rclpy.time import Time
+from std_msgs.msg import Float64
 
 from ..config.kinds import COMPOSED, NODE_KINDS
 from ..config.schema import NodeConfig, entries
@@ -31,8 +34,9 @@ from ..core.params import ParameterError
 from ..timing.realtime import grid_time
 from ..timing.stats import NodeStats
 from . import ros_params
+from .msgs import float64_value
 from .sources import SourceRule
-from .spin import RCLError, make_spinner
+from .spin import RCLError, make_spinner, spin_for
 from .stop import stop_request
 
 
@@ -76,6 +80,8 @@ class DescribedNode(Node):
         ros_params.declare(self, kind, self.config)
         self.finished = False
         self.exit_code = 0
+        #: completed by ``finish``: the spinner of ``run_nodes`` returns at once (``spin.spin_for``)
+        self.finished_future = None
         self.add_pre_set_parameters_callback(ros_params.integers_as_doubles(kind))
         self.add_on_set_parameters_callback(
             ros_params.runtime_callback(kind, lambda: self.config, self._apply_runtime))
@@ -91,6 +97,8 @@ class DescribedNode(Node):
     def finish(self, code: int = 0) -> None:
         self.exit_code = code
         self.finished = True
+        if self.finished_future is not None and not self.finished_future.done():
+            self.finished_future.set_result(code)
 
     def close(self) -> None:
         """Before the node is destroyed (statistics, files)."""
@@ -107,6 +115,7 @@ class GraphNode(DescribedNode):
         self.stats = NodeStats(self.get_name(), "sim" if self.sim else "real")
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.sources: dict[str, SourceRule] = {}     # input topic -> who publishes it (nodes.sources)
+        self.source_counts: dict[str, int] | None = None   # publishers per topic at the last full look
         self.sources_timer = None
 
     # -- topics --------------------------------------------------------------------------
@@ -124,8 +133,21 @@ class GraphNode(DescribedNode):
             self.sources_timer = self.create_timer(SOURCES_PERIOD_S, self.check_sources, clock=self.wall)
         return sub
 
-    def check_sources(self) -> None:
-        """Once a second: the publishers of every input topic, by node (the ROS graph)."""
+    def float64_subscription(self, key: str, callback: Callable[[float], None]):
+        """A std_msgs/Float64 input taken serialized: ``callback(value)`` (``msgs.float64_value``;
+        reading the bytes costs less than rclpy's message object: docs/latency.md)."""
+        return self.loop_subscription(Float64, key, lambda data: callback(float64_value(data)), raw=True)
+
+    def check_sources(self, force: bool = False) -> None:
+        """Once a second: the number of publishers of every input topic (a count, a few us);
+        when one changed, a publisher's node is not named yet, or ``force``: who they are
+        (the ROS graph by node, 0.1-0.3 ms; in a composition every node's look comes at the
+        same moment, in the thread of the physics timers: docs/latency.md)."""
+        counts = {topic: self.count_publishers(topic) for topic in self.sources}
+        if (not force and counts == self.source_counts
+                and not any(rule.unnamed for rule in self.sources.values())):
+            return
+        self.source_counts = counts
         log = self.get_logger()
         for topic, rule in self.sources.items():
             names = [(bytes(i.endpoint_gid).hex(), f"{i.node_namespace.rstrip('/')}/{i.node_name}")
@@ -142,6 +164,17 @@ class GraphNode(DescribedNode):
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def keep_own_clock(self) -> None:
+        """Sim time: this node's ROS clock is set by the node (``set_clock_ns``) from the time
+        it has stepped to, and it does not read /clock. For the simulator side: the plant
+        makes /clock, the actuator and sensor step on counted messages (``timing.lockstep``);
+        a /clock reader in each of them cost a callback per tick for a clock none of them
+        reads (docs/latency.md). ``use_sim_time`` stays true: the clock is still sim time."""
+        self._time_source.detach_node()      # rclpy's own /clock subscription of this node
+
+    def set_clock_ns(self, t_ns: int) -> None:
+        self.get_clock().set_ros_time_override(Time(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME))
 
     def aligned_timer(self, period_ns: int, callback: Callable[[], None]):
         """A timer on the node's clock; in real time started on a multiple of its period.
@@ -184,7 +217,8 @@ MIDDLEWARE_MIN_S = 0.5
 MIDDLEWARE_TEARDOWN_LINE = "teardown: the middleware did not destroy the node within"
 #: how often a node looks at who publishes its inputs [s] (nodes.sources)
 SOURCES_PERIOD_S = 1.0
-#: longest wait inside one spin_once [s]: the latency of a stop request
+#: longest the spinner runs before the loop looks at a stop request again [s] (a signal's
+#: handler runs at the next callback; the loop sees it within this long)
 SPIN_TIMEOUT_S = 0.1
 #: a composition whose node finished: at most this long [s] for the others to take what it
 #: sent them (``run_nodes``' ``drained``)
@@ -293,9 +327,12 @@ def run_nodes(factories: list[tuple[str, Callable[[list[str]], DescribedNode]]],
             spinner = make_spinner(executor, nodes[0])
             for n in nodes[1:]:
                 spinner.add_node(n)
+            finished = Future()
+            for n in nodes:
+                n.finished_future = finished
             try:
-                while not stop.requested and not any(n.finished for n in nodes) and rclpy.ok():
-                    spinner.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                while not stop.requested and not finished.done() and rclpy.ok():
+                    spin_for(spinner, finished, SPIN_TIMEOUT_S)
                 end = time.monotonic() + DRAIN_S
                 while (drained is not None and not stop.requested and not drained(nodes)
                        and rclpy.ok() and time.monotonic() < end):

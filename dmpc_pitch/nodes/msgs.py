@@ -24,11 +24,13 @@ random messages).
 from __future__ import annotations
 
 import importlib
+import math
 import operator
 import struct
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
 
 from ..core.imu_cdr import (
     BODY,
@@ -42,8 +44,25 @@ from ..core.imu_cdr import (
     LITTLE_ENDIAN,
     body_offset,
 )
+from ..core.scalar_cdr import float64_from_cdr
 from ..core.supervisor import Health
 from ..core.telemetry import ImuSample, rep103_imu
+
+
+def float64_value(data: bytes) -> float:
+    """``data`` of a serialized std_msgs/Float64 (``core.scalar_cdr``); another encapsulation
+    through rclpy's deserializer; bytes neither can read give NaN, which every reader of
+    the loop already refuses as non-finite (the controller's reference, the actuator's
+    command: ``core.limits``)."""
+    x = float64_from_cdr(data)
+    if x is None:
+        from rclpy.serialization import deserialize_message
+
+        try:
+            x = deserialize_message(bytes(data), Float64).data
+        except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
+            x = math.nan
+    return x
 
 
 def stamp_ns(stamp) -> int:

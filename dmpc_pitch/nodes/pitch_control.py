@@ -31,6 +31,7 @@ from std_msgs.msg import Float64
 from ..config.build import law_from_config, law_params
 from ..config.schema import FIN_LIMIT, SAFETY, TELEMETRY, NodeConfig
 from ..config.topics import TOPICS
+from ..core.scalar_cdr import float64_cdr
 from ..core.supervisor import ERROR, WARN, Supervisor, TakeOverWait
 from ..timing.lockstep import SamplePairing
 from .air_data import AirDataSubscriber, AirDataWait
@@ -48,10 +49,9 @@ class PitchControlNode(GraphNode):
                               self.timing.Ts_s, self.config[SAFETY], self.config[TELEMETRY],
                               lockstep=self.sim)
         self.pub = self.loop_publisher(Float64, "command")
-        self.msg = Float64()
         # serialized: read straight from the bytes (msgs.imu_sample_from_cdr)
         self.sub_imu = self.loop_subscription(Imu, "imu", self.on_imu, sensor_data=True, raw=True)
-        self.sub_ref = self.loop_subscription(Float64, "reference", self.on_reference)
+        self.sub_ref = self.float64_subscription("reference", self.on_reference)
         scheduled = getattr(self.law, "flight", None) is not None
         self.pairing = SamplePairing(self._tick_index, air_data=self.sim and scheduled)
         self.air_data = AirDataSubscriber.for_law(self, self.law,
@@ -65,10 +65,10 @@ class PitchControlNode(GraphNode):
         self.sub_fins = None
         self.fins_wait = None
         if not self.sim:             # a restart takes over from the fins (until its first command)
-            self.sub_fins = self.loop_subscription(Float64, "deflection", self.on_deflection)
+            self.sub_fins = self.float64_subscription("deflection", self.on_deflection)
             self.fins_wait = TakeOverWait(self.config[SAFETY].takeover_wait_s, time.monotonic_ns())
         if self.config[TELEMETRY].pitch_source == "topic":
-            self.sub_pitch = self.loop_subscription(Float64, "pitch_measured", self.on_pitch)
+            self.sub_pitch = self.float64_subscription("pitch_measured", self.on_pitch)
         diag_s = self.config[SAFETY].diagnostics_period_s
         if diag_s > 0:
             # transient-local: a recorder that matches late still gets the first reports
@@ -76,7 +76,8 @@ class PitchControlNode(GraphNode):
                                                   publisher_qos(10))
             self.diag_name = f"{self.get_name()}: telemetry and failsafe"
             self.diag_timer = self.create_timer(diag_s, self.publish_diagnostics)
-        self.timer = self.aligned_timer(self.Ts_ns, self.on_tick)
+        # sim time: the commands follow the samples (lockstep), no watchdog: no timer
+        self.timer = None if self.sim else self.aligned_timer(self.Ts_ns, self.on_tick)
 
     @property
     def law(self):
@@ -89,22 +90,22 @@ class PitchControlNode(GraphNode):
         self.get_logger().info(f"retuned at run time: {', '.join(f'{k} = {v}' for k, v in changes.items())}")
 
     # -- inputs --------------------------------------------------------------------------
-    def on_reference(self, msg: Float64) -> None:
+    def on_reference(self, value_rad: float) -> None:
         if self.sim:
-            self.pairing.add_reference(msg.data)
+            self.pairing.add_reference(value_rad)
             self.run_ready()
         else:
-            self.sup.set_reference(msg.data)
+            self.sup.set_reference(value_rad)
 
-    def on_deflection(self, msg: Float64) -> None:
+    def on_deflection(self, deflection_rad: float) -> None:
         """Real time, until the first command: fins away from 0 mean another controller
         drove them; start from there without a jump (Supervisor.take_over)."""
-        if self.sup.u_rad is None and msg.data != 0.0:
-            self.sup.take_over(msg.data)
+        if self.sup.u_rad is None and deflection_rad != 0.0:
+            self.sup.take_over(deflection_rad)
         self.fins_wait.heard()
 
-    def on_pitch(self, msg: Float64) -> None:
-        self.sup.on_pitch(msg.data, self.now_ns())
+    def on_pitch(self, pitch_rad: float) -> None:
+        self.sup.on_pitch(pitch_rad, self.now_ns())
 
     def on_imu(self, data: bytes) -> None:
         try:
@@ -189,13 +190,12 @@ class PitchControlNode(GraphNode):
             self.get_logger().warning(f"Imu sample refused: {sup.last_reason}: {sup.last_detail}",
                                       throttle_duration_sec=1.0)
         if u is not None:
-            msg = self.msg
             if self.sim:                  # lockstep: every tick its command, held ones first
-                msg.data = self.command_rad
+                held = float64_cdr(self.command_rad)
                 for _ in range(sup.ticks_done - 1):
-                    self.pub.publish(msg)
-            self.command_rad = msg.data = u
-            self.pub.publish(msg)
+                    self.pub.publish(held)
+            self.command_rad = u
+            self.pub.publish(float64_cdr(u))
             if live and sup.last_reason is None:       # real time: stamp -> command out
                 out_ns = time.monotonic_ns()
                 self.stats.sample("arrival_to_command").record(out_ns - self.last_arrival_ns, out_ns)
@@ -240,8 +240,8 @@ class PitchControlNode(GraphNode):
         if self.sup.counts["watchdog_trips"] != trips:   # when: a bench tells start/end from the run
             self.stats.sample("watchdog_trip").record(0)
         if safe is not None:
-            self.command_rad = self.msg.data = safe
-            self.pub.publish(self.msg)
+            self.command_rad = safe
+            self.pub.publish(float64_cdr(safe))
         self.log_events()
         if self.sub_fins is not None and self.sup.u_rad is not None:
             # it served (a command was given): no 400 Hz deflections for the rest of the run

@@ -31,6 +31,7 @@ from ..config.scenario import LoopParams
 from ..config.schema import PlantRunParams
 from ..config.topics import TOPICS
 from ..core.params import RocketParams
+from ..core.scalar_cdr import clock_cdr, float64_cdr
 from ..timing.lockstep import CountedStream
 from .air_data import AirDataPublisher
 from .base import GraphNode, publisher_qos, run
@@ -53,7 +54,6 @@ class PlantNode(GraphNode):
         self.pub_rate = self.loop_publisher(Float64, "rate_true")
         self.air_data = AirDataPublisher.for_plant(self, self.body, self.timing.Ts_ns,
                                                    publisher_qos(self.runtime.queue_depth))
-        self.msg = Float64()
         self.progress_every_ns = int(round(self.run_p.progress_s * 1e9))
         self.next_progress_ns = self.progress_every_ns
         self.t0_ns: int | None = None          # clock time of the first state
@@ -68,13 +68,13 @@ class PlantNode(GraphNode):
                                f"{'sim-time' if self.sim else 'real time'}")
 
     def create_subscription_for_mode(self) -> None:
-        self.sub = self.loop_subscription(Float64, "deflection", self.on_deflection)
+        self.sub = self.float64_subscription("deflection", self.on_deflection)
         if self.sim:
+            self.keep_own_clock()          # it makes /clock: its clock is the time it publishes
             # the loop QoS (keep-last queue_depth): a depth-1 history lost /clock samples to
             # readers outside the lockstep (recorder); depth-1 readers still get the latest
             qos = publisher_qos(self.runtime.queue_depth)
             self.pub_clock = self.create_publisher(Clock, TOPICS["clock"].name, qos)
-            self.clock_msg = Clock()
             self.pending: deque[float] = deque()
             self.started = False
             self.deflections = CountedStream(self.dt_ns, offset=1)   # the i-th is delta_a(t_(i+1))
@@ -107,15 +107,15 @@ class PlantNode(GraphNode):
         while self.pending and not self.finished:
             self.advance(self.pending.popleft())
 
-    def on_deflection(self, msg: Float64) -> None:
+    def on_deflection(self, deflection_rad: float) -> None:
         if not self.sim:
-            self.deflection_rad = msg.data
+            self.deflection_rad = deflection_rad
             self.fins_heard = True
             return
         if not self.started:
-            self.pending.append(msg.data)
+            self.pending.append(deflection_rad)
             return
-        self.advance(msg.data)
+        self.advance(deflection_rad)
 
     def advance(self, deflection_rad: float) -> None:
         """The i-th deflection is delta_a(t_i): move the body to t_i (FOH)."""
@@ -158,16 +158,12 @@ class PlantNode(GraphNode):
         rate, pitch = self.body.output()
         self.last_ns = t_ns
         if self.sim and (self.run_p.clock_every_step or t_ns % self.timing.Ts_ns == 0):
-            c = self.clock_msg.clock
-            c.sec, c.nanosec = divmod(t_ns, 1_000_000_000)
-            self.pub_clock.publish(self.clock_msg)
+            self.pub_clock.publish(clock_cdr(t_ns))
+            self.set_clock_ns(t_ns)
         if self.air_data is not None:
             self.air_data.publish(t_ns)
-        m = self.msg
-        m.data = pitch
-        self.pub_pitch.publish(m)
-        m.data = rate
-        self.pub_rate.publish(m)
+        self.pub_pitch.publish(float64_cdr(pitch))       # serialized here (core.scalar_cdr)
+        self.pub_rate.publish(float64_cdr(rate))
         self.stats.count("steps")
         elapsed = t_ns - self.t0_ns
         if self.warm_mono_ns is None and elapsed >= WARM_UP_NS:

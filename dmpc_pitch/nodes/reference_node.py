@@ -25,6 +25,7 @@ from std_msgs.msg import Float64
 from ..config.schema import ReferenceRunParams
 from ..config.topics import LOOP_TOPICS, TOPICS
 from ..core.reference import Reference, ReferenceParams
+from ..core.scalar_cdr import float64_cdr
 from .base import CLOCK_QOS, GraphNode, run, subscriber_qos
 from .msgs import message_class
 
@@ -39,7 +40,6 @@ class ReferenceNode(GraphNode):
         self.ref = Reference(p)
         self.Ts_ns = self.timing.Ts_ns
         self.pub = self.loop_publisher(Float64, "reference")
-        self.msg = Float64()
         self.k = 0
         self.t_start = None
         self.get_logger().info(f"reference: {p.kind}, amplitude {p.amplitude_rad:g} rad, "
@@ -48,6 +48,7 @@ class ReferenceNode(GraphNode):
             self.get_logger().warning(f"queue_depth {self.runtime.queue_depth} < {LOOKAHEAD_TICKS + 2}: "
                                       "a late controller may miss references")
         if self.sim:
+            self.keep_own_clock()          # set from its own /clock reader (on_clock)
             self.clock_sub = self.create_subscription(Clock, TOPICS["clock"].name, self.on_clock, CLOCK_QOS)
             self.publish_ahead(0)
         else:
@@ -86,13 +87,14 @@ class ReferenceNode(GraphNode):
         return True
 
     def on_clock(self, msg: Clock) -> None:
-        self.publish_ahead(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+        now_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self.set_clock_ns(now_ns)
+        self.publish_ahead(now_ns)
 
     def publish_ahead(self, now_ns: int) -> None:
         last = now_ns // self.Ts_ns + LOOKAHEAD_TICKS
         while self.k <= last:
-            self.msg.data = self.ref.value_rad(self.k * self.Ts_ns)
-            self.pub.publish(self.msg)
+            self.pub.publish(float64_cdr(self.ref.value_rad(self.k * self.Ts_ns)))
             self.k += 1
 
     def on_timer(self) -> None:
@@ -107,8 +109,7 @@ class ReferenceNode(GraphNode):
                 self.start_sub = None
                 self.get_logger().info(f"profile starts: {self.resolve_topic_name(self.start_on)} "
                                        f"after {time.monotonic() - self.waiting_since:.2f} s")
-        self.msg.data = self.ref.value_rad(t - self.t_start)
-        self.pub.publish(self.msg)
+        self.pub.publish(float64_cdr(self.ref.value_rad(t - self.t_start)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import sys
 
 from sensor_msgs.msg import Imu
-from std_msgs.msg import Float64
 
 from ..config.loading import check_lockstep_imu
 from ..config.schema import ImuParams
@@ -38,23 +37,25 @@ class SensorNode(GraphNode):
         self.period_ns = int(round(1e9 / ip.imu_rate_hz))       # a multiple of dt (validated)
         if self.sim:
             check_lockstep_imu(ip.imu_rate_hz, self.timing.Ts_ns)
+            self.keep_own_clock()
         self.pub = self.loop_publisher(Imu, "imu")
-        self.sub = self.loop_subscription(Float64, "rate_true", self.on_rate)
+        self.sub = self.float64_subscription("rate_true", self.on_rate)
         self.rates = CountedStream(self.dt_ns)           # sim-time: the i-th is Q(t_i)
         self.last_t = None
         self.last_tick = None
         self.get_logger().info(f"sensor: Imu at {ip.imu_rate_hz:g} Hz in frame '{ip.frame_id}', "
                                f"{'sim-time' if self.sim else 'real time'}")
 
-    def on_rate(self, msg: Float64) -> None:
+    def on_rate(self, rate_rad_s: float) -> None:
         if self.sim:
             t = self.rates.next_ns()
             if t == 0:
                 rate_m, pitch_m = self.sensor.output()
             else:
-                rate_m, pitch_m = self.sensor.step(t, msg.data)
+                rate_m, pitch_m = self.sensor.step(t, rate_rad_s)
             if t % self.period_ns == 0:
                 self.pub.publish(self.writer.cdr(t, *self.noise.apply(rate_m, pitch_m)))
+                self.set_clock_ns(t)
             return
         t = self.grid_time(self.dt_ns)
         if self.last_t is None:
@@ -62,7 +63,7 @@ class SensorNode(GraphNode):
         elif t < self.last_t:
             return
         self.last_t = t
-        rate_m, pitch_m = self.sensor.step(t, msg.data)
+        rate_m, pitch_m = self.sensor.step(t, rate_rad_s)
         tick = t // self.period_ns
         if self.last_tick is None or tick > self.last_tick:
             self.last_tick = tick

@@ -6,8 +6,9 @@ one by one: rclpy gives a message no publisher identity (its ``MessageInfo`` has
 timestamps and sequence numbers, no publisher GID) and the ``events`` executor gives no
 message info at all. What it can see is the ROS graph: the nodes that publish on each of
 its input topics: each publisher's endpoint GID and, once discovery has it, its node's
-name. ``SourceRule`` is the rule on those (no rclpy here); the node asks the graph once a
-second (``GraphNode.check_sources``):
+name. ``SourceRule`` is the rule on those (no rclpy here); the node counts the publishers
+once a second and asks the graph who they are when a count changed or a name is still
+unknown (``GraphNode.check_sources``):
 
 - the first publisher seen on a topic is its source (for the actuator's commands: the
   controller; the actuator looks at the graph the moment it starts on its first command
@@ -49,6 +50,11 @@ class SourceRule:
     others: set[str] = field(default_factory=set)
     names: dict[str, str] = field(default_factory=dict)      # GID -> node name, once known
     count: int = 0                           # second sources said so far
+
+    @property
+    def unnamed(self) -> bool:
+        """A publisher it knows (source or other) whose node's name discovery has not given yet."""
+        return any(g not in self.names for g in (self.source, *self.others) if g is not None)
 
     def name(self, gid: str | None) -> str:
         return self.names.get(gid, "a publisher the graph does not name yet")

@@ -2,8 +2,11 @@
 
 ``executor`` parameter (docs/latency.md has what each costs):
 
-- ``events`` (default): rclpy's EventsExecutor, driven by ``spin_once`` (its ``spin()``
-  hangs). Measured the cheapest (docs/latency.md); its callbacks get no message info.
+- ``events`` (default): rclpy's EventsExecutor, driven by ``spin_until_future_complete``
+  with a timeout (``spin_for``: every callback due runs in its C++ loop; ``spin_once``
+  came back to Python after each one: 9 % of a composed simulator's profile; its
+  ``spin()`` hangs). Measured the cheapest (docs/latency.md); its callbacks get no
+  message info.
 - ``waitset``: ``WaitSetLoop``, one rcl wait set over the node's entities,
   rebuilt only when they change; every message a ready subscription holds is taken at
   once and handed to its callback, timers and services (the parameter services) are
@@ -218,3 +221,13 @@ def make_spinner(kind: str, node):
     else:
         raise ValueError(f"executor = {kind!r}: expected one of {', '.join(EXECUTORS)}")
     return loop
+
+
+def spin_for(spinner, done, timeout_sec: float) -> None:
+    """Run ``spinner``'s callbacks for up to ``timeout_sec``, returning early once the future
+    ``done`` completes. The EventsExecutor runs them all in its C++ loop
+    (``spin_until_future_complete``); the others return after each wake (``spin_once``)."""
+    if isinstance(spinner, (WaitSetLoop, SingleThreadedExecutor)):
+        spinner.spin_once(timeout_sec=timeout_sec)
+    else:
+        spinner.spin_until_future_complete(done, timeout_sec=timeout_sec)
