@@ -115,3 +115,18 @@ def test_float64_bytes_nobody_can_read_are_nan():
     for bad in (b"", b"\x00\x01\x00\x00", b"\x00\x01\x00\x00\x01\x02", b"\x07\x07\x00\x00" + bytes(8)):
         assert float64_from_cdr(bad) is None
         assert math.isnan(float64_value(bad))
+
+
+def test_clock_bytes_read_back_and_unreadable_ones_are_none():
+    """nodes.msgs.clock_ns: the time of a serialized Clock (the controller's and the reference's
+    sim clock), in either byte order; bytes nobody can read give None (the clock stays)."""
+    from rosgraph_msgs.msg import Clock
+
+    from dmpc_pitch.nodes.msgs import clock_ns
+
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = 12, 345_678_901
+    assert clock_ns(serialize_message(c)) == 12_345_678_901
+    assert clock_ns(b"\x00\x00\x00\x00" + struct.pack(">iI", 12, 345_678_901)) == 12_345_678_901
+    for bad in (b"", b"\x00\x01\x00\x00\x01", b"\x07\x07\x00\x00" + bytes(8)):
+        assert clock_ns(bad) is None

@@ -19,7 +19,9 @@ from .imu_cdr import BYTE_ORDER, ENCAPSULATION_BYTES, LITTLE_ENDIAN
 _F64 = struct.Struct("<4sd")
 _TIME = struct.Struct("<4siI")
 _VALUE = {o: struct.Struct(o + "d") for o in "<>"}
+_STAMP = {o: struct.Struct(o + "iI") for o in "<>"}
 FLOAT64_BYTES = ENCAPSULATION_BYTES + 8
+CLOCK_BYTES = ENCAPSULATION_BYTES + 8
 
 
 def float64_cdr(x: float) -> bytes:
@@ -34,6 +36,15 @@ def float64_from_cdr(data: bytes) -> float | None:
     if order is None or len(data) < FLOAT64_BYTES:
         return None
     return _VALUE[order].unpack_from(data, ENCAPSULATION_BYTES)[0]
+
+
+def clock_from_cdr(data: bytes) -> int | None:
+    """The time of a serialized Clock [ns] in plain CDR; None as ``float64_from_cdr``."""
+    order = BYTE_ORDER.get(bytes(data[:2]))
+    if order is None or len(data) < CLOCK_BYTES:
+        return None
+    sec, nsec = _STAMP[order].unpack_from(data, ENCAPSULATION_BYTES)
+    return sec * 1_000_000_000 + nsec
 
 
 def clock_cdr(t_ns: int) -> bytes:

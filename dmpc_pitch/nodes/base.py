@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from ..config.kinds import COMPOSED, NODE_KINDS
@@ -34,7 +35,7 @@ from ..core.params import ParameterError
 from ..timing.realtime import grid_time
 from ..timing.stats import NodeStats
 from . import ros_params
-from .msgs import float64_value
+from .msgs import clock_ns, float64_value
 from .sources import SourceRule
 from .spin import RCLError, make_spinner, spin_for
 from .stop import stop_request
@@ -63,6 +64,8 @@ def subscriber_qos(sim: bool, depth: int, sensor_data: bool = False) -> QoSProfi
 #: /clock: reliable and transient-local with depth 1, so a node that subscribes late (or a
 #: reader that missed samples) still gets the latest time; rclpy's TimeSource subscribes
 #: best-effort volatile, which matches it
+#: what rclpy's TimeSource reads /clock with (a node that reads it itself: keep_own_clock)
+TIME_SOURCE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -116,6 +119,7 @@ class GraphNode(DescribedNode):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.sources: dict[str, SourceRule] = {}     # input topic -> who publishes it (nodes.sources)
         self.source_counts: dict[str, int] | None = None   # publishers per topic at the last full look
+        self.own_clock_ns: int | None = None     # the node's clock when it keeps its own (sim time)
         self.sources_timer = None
 
     # -- topics --------------------------------------------------------------------------
@@ -139,10 +143,10 @@ class GraphNode(DescribedNode):
         return self.loop_subscription(Float64, key, lambda data: callback(float64_value(data)), raw=True)
 
     def check_sources(self, force: bool = False) -> None:
-        """Once a second: the number of publishers of every input topic (a count, a few us);
-        when one changed, a publisher's node is not named yet, or ``force``: who they are
-        (the ROS graph by node, 0.1-0.3 ms; in a composition every node's look comes at the
-        same moment, in the thread of the physics timers: docs/latency.md)."""
+        """Once a second: the number of publishers of every input topic (a count: 0.05-0.2 ms
+        in a running loop); when one changed, a publisher's node is not named yet, or
+        ``force``: who they are (the ROS graph by node: 0.25-0.4 ms; in a composition every
+        node's look comes at the same moment, in the thread of the physics timers)."""
         counts = {topic: self.count_publishers(topic) for topic in self.sources}
         if (not force and counts == self.source_counts
                 and not any(rule.unnamed for rule in self.sources.values())):
@@ -163,17 +167,38 @@ class GraphNode(DescribedNode):
 
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:
+        if self.own_clock_ns is not None:
+            return self.own_clock_ns
         return self.get_clock().now().nanoseconds
 
-    def keep_own_clock(self) -> None:
-        """Sim time: this node's ROS clock is set by the node (``set_clock_ns``) from the time
-        it has stepped to, and it does not read /clock. For the simulator side: the plant
-        makes /clock, the actuator and sensor step on counted messages (``timing.lockstep``);
-        a /clock reader in each of them cost a callback per tick for a clock none of them
-        reads (docs/latency.md). ``use_sim_time`` stays true: the clock is still sim time."""
+    def keep_own_clock(self, clock_qos: QoSProfile | None = None) -> None:
+        """Sim time: this node's ROS clock is set by the node (``set_clock_ns``), not by
+        rclpy's TimeSource. ``use_sim_time`` stays true: the clock is still sim time.
+
+        Without ``clock_qos``: from the time the node has stepped to; it does not read /clock.
+        For the simulator side: the plant makes /clock, the actuator and sensor step on
+        counted messages (``timing.lockstep``); a /clock reader in each of them cost a
+        callback per tick for a clock none of them reads (docs/latency.md).
+        With ``clock_qos``: from /clock, read serialized on a reader of that QoS (the
+        TimeSource's reader deserializes every message into three objects); the node's
+        clock follows /clock as under the TimeSource."""
         self._time_source.detach_node()      # rclpy's own /clock subscription of this node
+        self.own_clock_ns = 0
+        if clock_qos is not None:
+            self.clock_sub = self.create_subscription(ClockMsg, TOPICS["clock"].name, self._on_clock,
+                                                      clock_qos, raw=True)
+
+    def _on_clock(self, data: bytes) -> None:
+        t = clock_ns(data)
+        if t is not None:
+            self.set_clock_ns(t)
+            self.on_clock_ns(t)
+
+    def on_clock_ns(self, t_ns: int) -> None:
+        """Called for each /clock message of ``keep_own_clock(clock_qos)``, after the clock is set."""
 
     def set_clock_ns(self, t_ns: int) -> None:
+        self.own_clock_ns = t_ns
         self.get_clock().set_ros_time_override(Time(nanoseconds=t_ns, clock_type=ClockType.ROS_TIME))
 
     def aligned_timer(self, period_ns: int, callback: Callable[[], None]):

@@ -44,7 +44,7 @@ from ..core.imu_cdr import (
     LITTLE_ENDIAN,
     body_offset,
 )
-from ..core.scalar_cdr import float64_from_cdr
+from ..core.scalar_cdr import clock_from_cdr, float64_from_cdr
 from ..core.supervisor import Health
 from ..core.telemetry import ImuSample, rep103_imu
 
@@ -63,6 +63,21 @@ def float64_value(data: bytes) -> float:
         except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
             x = math.nan
     return x
+
+
+def clock_ns(data: bytes) -> int | None:
+    """The time of a serialized rosgraph_msgs/Clock [ns] (``core.scalar_cdr``; another
+    encapsulation through rclpy's deserializer); None for bytes neither can read."""
+    t = clock_from_cdr(data)
+    if t is None:
+        from rclpy.serialization import deserialize_message
+        from rosgraph_msgs.msg import Clock
+
+        try:
+            t = stamp_ns(deserialize_message(bytes(data), Clock).clock)
+        except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
+            return None
+    return t
 
 
 def stamp_ns(stamp) -> int:

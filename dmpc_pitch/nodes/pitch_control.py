@@ -35,7 +35,7 @@ from ..core.scalar_cdr import float64_cdr
 from ..core.supervisor import ERROR, WARN, Supervisor, TakeOverWait
 from ..timing.lockstep import SamplePairing
 from .air_data import AirDataSubscriber, AirDataWait
-from .base import GraphNode, publisher_qos, subscriber_qos
+from .base import TIME_SOURCE_QOS, GraphNode, publisher_qos, subscriber_qos
 from .msgs import diagnostic_array, imu_sample_from_cdr
 
 
@@ -45,6 +45,8 @@ class PitchControlNode(GraphNode):
     def __init__(self, kind: str, args: list[str]):
         super().__init__(kind, args)
         self.Ts_ns = self.timing.Ts_ns
+        if self.sim:           # the clock from /clock as rclpy's TimeSource would, read serialized
+            self.keep_own_clock(TIME_SOURCE_QOS)
         self.sup = Supervisor(law_from_config(self.config), self.config[FIN_LIMIT].limit_rad,
                               self.timing.Ts_s, self.config[SAFETY], self.config[TELEMETRY],
                               lockstep=self.sim)

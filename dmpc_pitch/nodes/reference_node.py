@@ -3,9 +3,10 @@
 - sim-time: one message per controller tick, the k-th being w(t_k), t_k = k Ts, published
   up to ``LOOKAHEAD_TICKS`` ahead of the clock (the controller pairs the k-th reference
   with the Imu stamped t_k, so the values, not the arrival times, decide the result). The
-  clock is read from an own reliable, transient-local /clock subscription, not from the
-  node's TimeSource (best-effort, volatile): a late match or a lost sample would
-  otherwise leave the stream short and stall the lockstep.
+  clock is read from an own reliable, transient-local /clock subscription
+  (``keep_own_clock``: it sets the node's clock too), not from the node's TimeSource
+  (best-effort, volatile): a late match or a lost sample would otherwise leave the stream
+  short and stall the lockstep.
 - real time: at every tick (aligned timer) the value w(t - t_start); the controller uses
   the latest. t_start is the first tick after the first message on ``start_on`` (default
   imu: the simulated plant publishes only once the fins are connected, so the profile
@@ -19,11 +20,10 @@ from __future__ import annotations
 import sys
 import time
 
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from ..config.schema import ReferenceRunParams
-from ..config.topics import LOOP_TOPICS, TOPICS
+from ..config.topics import LOOP_TOPICS
 from ..core.reference import Reference, ReferenceParams
 from ..core.scalar_cdr import float64_cdr
 from .base import CLOCK_QOS, GraphNode, run, subscriber_qos
@@ -48,8 +48,7 @@ class ReferenceNode(GraphNode):
             self.get_logger().warning(f"queue_depth {self.runtime.queue_depth} < {LOOKAHEAD_TICKS + 2}: "
                                       "a late controller may miss references")
         if self.sim:
-            self.keep_own_clock()          # set from its own /clock reader (on_clock)
-            self.clock_sub = self.create_subscription(Clock, TOPICS["clock"].name, self.on_clock, CLOCK_QOS)
+            self.keep_own_clock(CLOCK_QOS)      # its clock from its own /clock reader: on_clock_ns
             self.publish_ahead(0)
         else:
             run_p = self.config[ReferenceRunParams]
@@ -86,10 +85,8 @@ class ReferenceNode(GraphNode):
                                   f"{waited:.1f} s: the profile starts now (start_on:='' starts at once)")
         return True
 
-    def on_clock(self, msg: Clock) -> None:
-        now_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        self.set_clock_ns(now_ns)
-        self.publish_ahead(now_ns)
+    def on_clock_ns(self, t_ns: int) -> None:
+        self.publish_ahead(t_ns)
 
     def publish_ahead(self, now_ns: int) -> None:
         last = now_ns // self.Ts_ns + LOOKAHEAD_TICKS
