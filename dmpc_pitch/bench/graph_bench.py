@@ -195,6 +195,36 @@ def sim_speed(rate_hz: float, executor: str, duration_s: float, work: Path, cloc
                 cpu_ms_per_sim_s={n: 1e3 * c / sim_window for n, (c, _) in cpu.items()})
 
 
+def repeated_400(n: int, duration_s: float, work: Path, five: dict, composed: dict,
+                 offline_x: float) -> dict:
+    """The default lockstep (400 Hz, events) and the composed one, ``n`` runs each with the
+    first pair: the pairs alternate, and the offline loop is timed again with each pair; one
+    run's speed moves by a third between runs on a shared machine, so medians."""
+    import statistics
+
+    speeds = {"five": [five["speed"]], "composed": [composed["speed"]]}
+    offline = [offline_x]
+    for i in range(1, n):
+        print(f"  sim-time pair {i + 1} of {n}: 400 Hz, events, five processes and --sim-process ...",
+              flush=True)
+        try:
+            speeds["five"].append(sim_speed(400.0, "events", duration_s, work / f"pair{i}")["speed"])
+            speeds["composed"].append(sim_speed(400.0, "events", duration_s, work / f"pair{i}",
+                                                sim_process=True)["speed"])
+        except RuntimeError as exc:
+            print(f"    FAILED: {str(exc).splitlines()[0]}; see {work}", flush=True)
+            break
+        offline.append(offline_speed(400.0, duration_s))
+    med = {k: statistics.median(v) for k, v in speeds.items()}
+    off = statistics.median(offline)
+    print(f"    400 Hz, events, {len(speeds['composed'])} runs each: five processes "
+          f"{' '.join(f'{s:.2f}' for s in speeds['five'])} (median {med['five']:.2f}x), --sim-process "
+          f"{' '.join(f'{s:.2f}' for s in speeds['composed'])} (median {med['composed']:.2f}x): "
+          f"{med['composed'] / med['five']:.2f}x; offline median {off:.0f}x: graph/offline "
+          f"{med['composed'] / off:.4f} composed, {med['five'] / off:.4f} five processes")
+    return dict(speeds=speeds, offline=offline, median=med, offline_median=off)
+
+
 def offline_speed(rate_hz: float, duration_s: float) -> float:
     from ..config.scenario import LoopParams, Scenario
     from ..core.params import TimingParams
@@ -443,6 +473,9 @@ def add_suite_arguments(parser) -> None:
     """The graph suite's own options (``dmpc-pitch bench`` shows them in their group)."""
     parser.add_argument("--rt-duration", type=float, default=None, help="seconds per real-time run (60)")
     parser.add_argument("--json", default=None, help="also write the figures here")
+    parser.add_argument("--sim-repeat", type=int, default=None, metavar="N",
+                        help="runs of each 400 Hz events lockstep (five processes, --sim-process), "
+                             "alternating, medians printed (default 5; 1 with --quick)")
     parser.add_argument("--skip", action="append", default=[], choices=("decode", "fidelity", "sim", "rt"))
     parser.add_argument("--load", type=int, default=4, metavar="N",
                         help="busy processes beside the loaded real-time runs (default 4: two per core "
@@ -535,6 +568,9 @@ def run(args) -> int:
                       f"separate processes' speed in this run (graph/offline "
                       f"{composed['speed'] / offline[400.0]:.4f} against "
                       f"{default['speed'] / offline[400.0]:.4f})")
+                repeat = int(getattr(args, "sim_repeat", None) or (1 if quick else 5))
+                if repeat > 1:
+                    out["sim_repeat"] = repeated_400(repeat, sim_d, work, default, composed, offline[400.0])
         if "rt" not in skip:
             out["rt"] = []
             for v in rt_variants(args):
