@@ -167,8 +167,13 @@ class GraphNode(DescribedNode):
 
     # -- time ----------------------------------------------------------------------------
     def now_ns(self) -> int:
+        """The node's ROS time [ns]: the kept sim clock (``keep_own_clock``); in real time the
+        system clock, which is what the ROS clock reads then (CLOCK_REALTIME; without the
+        two rclpy Time objects per call)."""
         if self.own_clock_ns is not None:
             return self.own_clock_ns
+        if not self.sim:
+            return time.time_ns()
         return self.get_clock().now().nanoseconds
 
     def keep_own_clock(self, clock_qos: QoSProfile | None = None) -> None:
