@@ -118,7 +118,8 @@ class GraphNode(DescribedNode):
         self.stats = NodeStats(self.get_name(), "sim" if self.sim else "real")
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.sources: dict[str, SourceRule] = {}     # input topic -> who publishes it (nodes.sources)
-        self.source_counts: dict[str, int] | None = None   # publishers per topic at the last full look
+        self.source_subs: dict = {}                  # input topic -> its subscription
+        self.source_counts: dict[str, int] | None = None  # matched per topic, last full look
         self.own_clock_ns: int | None = None     # the node's clock when it keeps its own (sim time)
         self.sources_timer = None
 
@@ -133,6 +134,7 @@ class GraphNode(DescribedNode):
                                        subscriber_qos(self.sim, self.runtime.queue_depth, sensor_data),
                                        raw=raw)
         self.sources.setdefault(sub.topic_name, SourceRule(sub.topic_name))
+        self.source_subs[sub.topic_name] = sub
         if self.sources_timer is None:               # made here, in the constructor (EventsExecutor)
             self.sources_timer = self.create_timer(SOURCES_PERIOD_S, self.check_sources, clock=self.wall)
         return sub
@@ -143,11 +145,12 @@ class GraphNode(DescribedNode):
         return self.loop_subscription(Float64, key, lambda data: callback(float64_value(data)), raw=True)
 
     def check_sources(self, force: bool = False) -> None:
-        """Once a second: the number of publishers of every input topic (a count: 0.05-0.2 ms
-        in a running loop); when one changed, a publisher's node is not named yet, or
-        ``force``: who they are (the ROS graph by node: 0.25-0.4 ms; in a composition every
-        node's look comes at the same moment, in the thread of the physics timers)."""
-        counts = {topic: self.count_publishers(topic) for topic in self.sources}
+        """Once a second: the number of publishers matched to each input's subscription (the
+        ones whose messages reach the node; a few us); when one changed, a publisher's node
+        is not named yet, or ``force``: who publishes on the topic (the ROS graph by node:
+        0.25-0.4 ms in a running loop, as is the graph's own count; in a composition every
+        node's look comes in the same moment, in the thread of the physics timers)."""
+        counts = {topic: self.source_subs[topic].get_publisher_count() for topic in self.sources}
         if (not force and counts == self.source_counts
                 and not any(rule.unnamed for rule in self.sources.values())):
             return

@@ -249,6 +249,7 @@ class PitchControlNode(GraphNode):
             # it served (a command was given): no 400 Hz deflections for the rest of the run
             # (destroyed from the timer, not from its own callback)
             self.sources.pop(self.sub_fins.topic_name, None)
+            self.source_subs.pop(self.sub_fins.topic_name, None)
             self.destroy_subscription(self.sub_fins)
             self.sub_fins = None
         now = time.monotonic_ns()
