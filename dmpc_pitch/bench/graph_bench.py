@@ -231,6 +231,7 @@ def offline_speed(rate_hz: float, duration_s: float) -> float:
     from ..sim.closed_loop import simulate
 
     sc = Scenario(loop=LoopParams(controller="dmpc"), timing=TimingParams(physics_rate_hz=rate_hz))
+    simulate(sc, duration_s=1.0)                 # imports and caches out of the timing
     t0 = time.perf_counter()
     simulate(sc, duration_s=duration_s)
     return duration_s / (time.perf_counter() - t0)
@@ -250,7 +251,7 @@ class RtVariant:
     def tag(self) -> str:
         t = f"{self.executor}_load{self.load}" + ("_simprocess" if self.sim_process else "")
         if self.rt_priority is not None:
-            t += f"_fifo{self.rt_priority}"
+            t += f"_rt{self.rt_priority}"
         if self.cpus is not None:
             t += f"_cpus{self.cpus.replace(',', '+')}"
         return t
