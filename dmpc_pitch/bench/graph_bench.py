@@ -72,18 +72,26 @@ def fidelity(duration_s: float = 20.0) -> list[dict]:
 # --------------------------------------------------------------------------------------
 def decode_cost(n: int = 20000) -> dict:
     """Per Imu [us]: the controller's reading (rclpy deserialization + fields vs the direct
-    CDR reading) and the sensor's writing (rclpy serialization vs the packed bytes)."""
+    CDR reading) and the sensor's writing (rclpy serialization vs the packed bytes); per
+    Float64 [us] the same for the loop's scalar topics (``core.scalar_cdr``)."""
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import Imu
+    from std_msgs.msg import Float64
 
-    from ..nodes.msgs import ImuWriter, imu_sample, imu_sample_from_cdr
+    from ..core.scalar_cdr import float64_cdr
+    from ..nodes.msgs import ImuWriter, float64_value, imu_sample, imu_sample_from_cdr
 
     w = ImuWriter("imu_link", 1e-6, 1e-6)
     data = serialize_message(w.message(123_456_789, 0.1, 0.05))
+    f64 = float64_cdr(0.25)
     cases = dict(read_rclpy_us=lambda: imu_sample(deserialize_message(data, Imu)),
                  read_direct_us=lambda: imu_sample_from_cdr(data),
                  write_rclpy_us=lambda: serialize_message(w.message(123_456_789, 0.1, 0.05)),
-                 write_direct_us=lambda: w.cdr(123_456_789, 0.1, 0.05))
+                 write_direct_us=lambda: w.cdr(123_456_789, 0.1, 0.05),
+                 f64_read_rclpy_us=lambda: deserialize_message(f64, Float64).data,
+                 f64_read_direct_us=lambda: float64_value(f64),
+                 f64_write_rclpy_us=lambda: serialize_message(Float64(data=0.25)),
+                 f64_write_direct_us=lambda: float64_cdr(0.25))
     best = dict.fromkeys(cases, math.inf)
     for _ in range(3):                                   # best of three: the machine is shared
         for k, f in cases.items():
@@ -99,6 +107,9 @@ def print_decode(d: dict) -> None:
         a, b = d[f"{what}_rclpy_us"], d[f"{what}_direct_us"]
         print(f"  one Imu, {what} by the {who}: rclpy {a:.1f} us, direct CDR {b:.1f} us (ratio {a / b:.1f}); "
               f"at 100 Hz {a * 1e-2:.2f} % vs {b * 1e-2:.2f} % of a core")
+    for what in ("read", "write"):
+        a, b = d[f"f64_{what}_rclpy_us"], d[f"f64_{what}_direct_us"]
+        print(f"  one Float64, {what}: rclpy {a:.2f} us, direct CDR {b:.2f} us (ratio {a / b:.1f})")
 
 
 # --------------------------------------------------------------------------------------
