@@ -48,3 +48,27 @@ def test_steal_time_is_a_count_that_does_not_fall():
     a = steal_s()
     b = steal_s()
     assert a is not None and b is not None and 0.0 <= a <= b
+
+
+def test_the_graph_bench_tells_a_stall_of_the_machine_from_one_of_a_process():
+    """bench.graph_bench.late_calls / shared_late_calls: the calls Periods counts as missed,
+    and of them those with a late call of another process within 2 ms."""
+    from dmpc_pitch.bench.graph_bench import late_calls, shared_late_calls
+    from dmpc_pitch.timing.stats import NodeStats
+
+    ms = 1_000_000
+    stats = {n: NodeStats(n, "real") for n in ("plant", "actuator", "reference")}
+    for n, period, lates in (("plant", 2.5, {40: 4, 80: 3}), ("actuator", 2.5, {40: 4, 120: 2}),
+                             ("reference", 10.0, {10: 6})):
+        p, t = stats[n].period("timer", int(period * ms)), 0.0
+        for k in range(200):
+            t += period + lates.get(k, 0.0)
+            p.record(int(t * ms))
+    calls = late_calls(stats, 0, 10**12)
+    assert sorted(n for _, n in calls) == ["actuator", "actuator", "plant", "plant", "reference"]
+    # each is a call after which Periods counts at least one missed period (here 2 + 1)
+    assert stats["plant"].summary()["periods"]["timer"]["missed"] == 3
+    # plant 40 and actuator 40 coincide (106.5 ms); composed in one process they are one stall
+    # of that process; separate, two calls that share the machine's stall
+    assert shared_late_calls(calls, lambda n: n) == 2
+    assert shared_late_calls(calls, lambda n: "sim" if n in ("plant", "actuator") else n) == 0

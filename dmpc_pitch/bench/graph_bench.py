@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..config.kinds import COMPOSED
 from ..launcher import started_pids
 from ..timing.proc import cpu_s, steal_s
 
@@ -153,6 +154,25 @@ class _Sampler(threading.Thread):
             if b_t > a_t:
                 out[n] = (b - a, (b_t - a_t) * 1e-9)
         return out
+
+
+def late_calls(nodes: dict, t0_ns: int, t1_ns: int) -> list[tuple[int, str]]:
+    """(time, node) of every timer call at least half a period late on the one before (the
+    calls after which ``Periods.summary`` counts one missed period or more) between two
+    monotonic times, in time order."""
+    out = []
+    for n, s in nodes.items():
+        for p in s.periods.values():
+            t = [x for x in p.times if t0_ns <= x <= t1_ns]
+            out += [(b, n) for a, b in zip(t, t[1:], strict=False) if 2 * (b - a) >= 3 * p.nominal_ns]
+    return sorted(out)
+
+
+def shared_late_calls(calls: list[tuple[int, str]], process_of, within_ns: int = 2_000_000) -> int:
+    """How many of ``calls`` have a late call of another process within ``within_ns``: a
+    stall of the machine, not of one process (``process_of``: node -> its process)."""
+    return sum(1 for t, n in calls
+               if any(abs(u - t) <= within_ns and process_of(m) != process_of(n) for u, m in calls))
 
 
 def run_graph(args_list: list[str], log_dir: Path, timeout_s: float) -> tuple[int, str, _Sampler]:
@@ -318,6 +338,10 @@ def real_time(v: RtVariant, duration_s: float, work: Path, controller: str = "dm
                controller=controller, window_s=(end - cut) * 1e-9, load_avg_1min=load_avg, nodes={})
     cpu = sampler.cpu_between(cut, end)
     res["steal_ms"] = 1e3 * sampler.steal_between(cut, end)
+    composed = set(COMPOSED["simulator"].nodes) if v.sim_process else set()
+    calls = late_calls(nodes, cut, end)
+    res["late_calls"] = len(calls)
+    res["late_calls_shared"] = shared_late_calls(calls, lambda n: "simulator" if n in composed else n)
     for n, s in nodes.items():
         summ = s.summary(since_ns=cut)
         c, dt = cpu.get(n, (math.nan, math.nan))
@@ -459,6 +483,8 @@ def print_comparison(results: list[dict]) -> None:
         skipped = ", ".join(f"{n} {m}" for n, m in sorted(r["skipped"].items()))
         print(f"      missed periods (a call >= half a period late): {missed}; physics periods "
               f"skipped (no step at that grid time, whole run): {skipped}; steal {r['steal_ms']:.0f} ms")
+        print(f"      late calls {res.get('late_calls', 0)}, of them at the same moment as one of another "
+              f"process (within 2 ms: the machine's stall) {res.get('late_calls_shared', 0)}")
         print(f"      CPU % of a core: {cpu}")
         print(f"      messages lost (recording, all topics): {lost}; controller: watchdog trips "
               f"{r['trips']}, Imu samples missed {r['held']}")

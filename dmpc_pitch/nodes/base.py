@@ -61,11 +61,11 @@ def subscriber_qos(sim: bool, depth: int, sensor_data: bool = False) -> QoSProfi
                       durability=DurabilityPolicy.VOLATILE)
 
 
+#: what rclpy's TimeSource reads /clock with (a node that reads it itself: keep_own_clock)
+TIME_SOURCE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: /clock: reliable and transient-local with depth 1, so a node that subscribes late (or a
 #: reader that missed samples) still gets the latest time; rclpy's TimeSource subscribes
 #: best-effort volatile, which matches it
-#: what rclpy's TimeSource reads /clock with (a node that reads it itself: keep_own_clock)
-TIME_SOURCE_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -139,6 +139,11 @@ class GraphNode(DescribedNode):
             self.sources_timer = self.create_timer(SOURCES_PERIOD_S, self.check_sources, clock=self.wall)
         return sub
 
+    def forget_source(self, sub) -> None:
+        """``sub`` (a loop subscription) is about to go: its publishers are no longer watched."""
+        self.sources.pop(sub.topic_name, None)
+        self.source_subs.pop(sub.topic_name, None)
+
     def float64_subscription(self, key: str, callback: Callable[[float], None]):
         """A std_msgs/Float64 input taken serialized: ``callback(value)`` (``msgs.float64_value``;
         reading the bytes costs less than rclpy's message object: docs/latency.md)."""
@@ -146,10 +151,11 @@ class GraphNode(DescribedNode):
 
     def check_sources(self, force: bool = False) -> None:
         """Once a second: the number of publishers matched to each input's subscription (the
-        ones whose messages reach the node; a few us); when one changed, a publisher's node
-        is not named yet, or ``force``: who publishes on the topic (the ROS graph by node:
-        0.25-0.4 ms in a running loop, as is the graph's own count; in a composition every
-        node's look comes in the same moment, in the thread of the physics timers)."""
+        ones whose messages reach the node; a number the subscription keeps); when one
+        changed, a publisher's node is not named yet, or ``force``: who publishes on the
+        topic (a query of the ROS graph by node, as slow as the graph's own count in a
+        running loop; in a composition every node's look comes in the same moment, in the
+        thread of the physics timers)."""
         counts = {topic: self.source_subs[topic].get_publisher_count() for topic in self.sources}
         if (not force and counts == self.source_counts
                 and not any(rule.unnamed for rule in self.sources.values())):

@@ -49,19 +49,25 @@ from ..core.supervisor import Health
 from ..core.telemetry import ImuSample, rep103_imu
 
 
+def _deserialized(data: bytes, msg_type):
+    """rclpy's reading of bytes the direct reading leaves to it; None where it cannot."""
+    from rclpy.serialization import deserialize_message
+
+    try:
+        return deserialize_message(bytes(data), msg_type)
+    except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
+        return None
+
+
 def float64_value(data: bytes) -> float:
-    """``data`` of a serialized std_msgs/Float64 (``core.scalar_cdr``); another encapsulation
-    through rclpy's deserializer; bytes neither can read give NaN, which every reader of
+    """``data`` of a serialized std_msgs/Float64 (``core.scalar_cdr``; another encapsulation
+    through rclpy's deserializer); bytes neither can read give NaN, which every reader of
     the loop already refuses as non-finite (the controller's reference, the actuator's
     command: ``core.limits``)."""
     x = float64_from_cdr(data)
     if x is None:
-        from rclpy.serialization import deserialize_message
-
-        try:
-            x = deserialize_message(bytes(data), Float64).data
-        except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
-            x = math.nan
+        msg = _deserialized(data, Float64)
+        x = math.nan if msg is None else msg.data
     return x
 
 
@@ -70,13 +76,10 @@ def clock_ns(data: bytes) -> int | None:
     encapsulation through rclpy's deserializer); None for bytes neither can read."""
     t = clock_from_cdr(data)
     if t is None:
-        from rclpy.serialization import deserialize_message
         from rosgraph_msgs.msg import Clock
 
-        try:
-            t = stamp_ns(deserialize_message(bytes(data), Clock).clock)
-        except Exception:  # noqa: BLE001 - whatever rclpy raises on bytes it cannot read
-            return None
+        msg = _deserialized(data, Clock)
+        t = None if msg is None else stamp_ns(msg.clock)
     return t
 
 

@@ -248,8 +248,7 @@ class PitchControlNode(GraphNode):
         if self.sub_fins is not None and self.sup.u_rad is not None:
             # it served (a command was given): no 400 Hz deflections for the rest of the run
             # (destroyed from the timer, not from its own callback)
-            self.sources.pop(self.sub_fins.topic_name, None)
-            self.source_subs.pop(self.sub_fins.topic_name, None)
+            self.forget_source(self.sub_fins)
             self.destroy_subscription(self.sub_fins)
             self.sub_fins = None
         now = time.monotonic_ns()
